@@ -1,0 +1,130 @@
+"""QuadSim's rotational dynamics: vector fields, state-space matrices, rotation matrix and motor mixing.
+
+State `x = [phi, phidot, theta, thetadot, psi, psidot]` (rad, rad/s); input `u = [U1, U2, U3]` (N m).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from quadsim_jax.config import ANGLE_INDEX, EnvParams
+
+
+Components = tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]
+
+
+def nonlinear_components(x: Components, u: jax.Array, params: EnvParams) -> Components:
+    """xdot of the rigid body (Euler's equations, rates taken as body rates), state as six scalars."""
+    ixx, iyy, izz = params.inertia[0], params.inertia[1], params.inertia[2]
+    _, p, _, q, _, r = x
+    return (
+        p,
+        ((iyy - izz) * q * r + u[0]) / ixx,
+        q,
+        ((izz - ixx) * p * r + u[1]) / iyy,
+        r,
+        ((ixx - iyy) * p * q + u[2]) / izz,
+    )
+
+
+def linear_components(x: Components, u: jax.Array, params: EnvParams) -> Components:
+    """xdot = A x + B u (three decoupled double integrators linearised at hover), state as six scalars."""
+    _, p, _, q, _, r = x
+    return (p, u[0] / params.inertia[0], q, u[1] / params.inertia[1], r, u[2] / params.inertia[2])
+
+
+def vector_field(nonlinear: bool):
+    """The model's vector field `f(x, u, params)` on six scalar components."""
+    return nonlinear_components if nonlinear else linear_components
+
+
+def nonlinear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
+    """(6,) xdot of the nonlinear model for a (6,) state."""
+    return jnp.stack(nonlinear_components(components(x), u, params))
+
+
+def linear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
+    """(6,) xdot of the linear model for a (6,) state."""
+    return jnp.stack(linear_components(components(x), u, params))
+
+
+def components(x: jax.Array) -> Components:
+    """Splits a (6,) state into its six scalar components."""
+    return tuple(x[i] for i in range(6))
+
+
+def state_space(params: EnvParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous-time (A, B, C, D) of the linear model as float64 numpy arrays."""
+    inertia = np.asarray(params.inertia, dtype=np.float64)
+    a = np.zeros((6, 6))
+    a[0, 1] = a[2, 3] = a[4, 5] = 1.0
+    b = np.zeros((6, 3))
+    b[1, 0], b[3, 1], b[5, 2] = 1.0 / inertia
+    return a, b, np.eye(6), np.zeros((6, 3))
+
+
+def rotation_matrix(phi: jax.Array, theta: jax.Array, psi: jax.Array) -> jax.Array:
+    """(3, 3) body-to-earth rotation (ZYX Euler angles, NED), paper section II.A."""
+    cf, sf = jnp.cos(phi), jnp.sin(phi)
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    cp, sp = jnp.cos(psi), jnp.sin(psi)
+    return jnp.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+def rotor_speeds_squared(u: jax.Array, params: EnvParams) -> jax.Array:
+    """(4,) squared rotor speeds that realise torques `u` at hover thrust m g (X frame)."""
+    db = params.arm * params.thrust_coeff
+    hover = params.mass * params.gravity / (4.0 * params.thrust_coeff)
+    yaw = u[2] / (4.0 * params.drag_coeff)
+    return jnp.stack(
+        [
+            hover + yaw + u[1] / (2.0 * db),
+            hover - yaw - u[0] / (2.0 * db),
+            hover + yaw - u[1] / (2.0 * db),
+            hover - yaw + u[0] / (2.0 * db),
+        ]
+    )
+
+
+def torques_from_rotor_speeds_squared(w2: jax.Array, params: EnvParams) -> jax.Array:
+    """(3,) torques [U1, U2, U3] produced by squared rotor speeds `w2`."""
+    db = params.arm * params.thrust_coeff
+    return jnp.stack(
+        [
+            db * (w2[3] - w2[1]),
+            db * (w2[0] - w2[2]),
+            params.drag_coeff * (w2[0] + w2[2] - w2[1] - w2[3]),
+        ]
+    )
+
+
+def saturate_at_motors(u: jax.Array, params: EnvParams) -> jax.Array:
+    """Torques realised when each rotor speed is clipped to [0, w_max]."""
+    w2 = jnp.clip(rotor_speeds_squared(u, params), 0.0, params.w_max**2)
+    return torques_from_rotor_speeds_squared(w2, params)
+
+
+def wrap_angles(x: jax.Array) -> jax.Array:
+    """Wraps the angle entries (0, 2, 4) of a (..., 6) state or error to [-pi, pi)."""
+    is_angle = np.isin(np.arange(6), ANGLE_INDEX)
+    return jnp.where(is_angle, jnp.mod(x + jnp.pi, 2.0 * jnp.pi) - jnp.pi, x)
+
+
+def rotational_energy(x: jax.Array, params: EnvParams) -> jax.Array:
+    """Kinetic energy 1/2 sum I_i w_i^2 of a (..., 6) state."""
+    rates = jnp.stack([x[..., 1], x[..., 3], x[..., 5]], axis=-1)
+    return 0.5 * jnp.sum(params.inertia * rates**2, axis=-1)
+
+
+def angular_momentum_squared(x: jax.Array, params: EnvParams) -> jax.Array:
+    """Squared norm sum (I_i w_i)^2 of the body angular momentum of a (..., 6) state."""
+    rates = jnp.stack([x[..., 1], x[..., 3], x[..., 5]], axis=-1)
+    return jnp.sum((params.inertia * rates) ** 2, axis=-1)

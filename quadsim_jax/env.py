@@ -1,0 +1,284 @@
+"""The QuadSim attitude-tracking environment as pure, jittable `reset` and `step` functions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from quadsim_jax import dynamics
+from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, EnvParams, make_params
+from quadsim_jax.integrators import TABLEAUX, rk_step
+
+OBS_SIZE = 6
+ACTION_SIZE = 3
+
+
+@struct.dataclass
+class EnvState:
+    """One env's state; every field is per env, so a batch is the same pytree with a leading axis."""
+
+    x: jax.Array  # (6,) noise-free dynamics state [phi, phidot, theta, thetadot, psi, psidot]
+    x_measured: jax.Array  # (6,) x plus measurement noise (x itself when deterministic)
+    obs: jax.Array  # (6,) wrapped tracking error reference - x_measured
+    reference: jax.Array  # (6,) reference state; rate references are 0
+    torque: jax.Array  # (3,) torque realised over the last step, N m
+    action_queue: jax.Array  # (action_delay, 3) actions waiting to take effect
+    step: jax.Array  # () int32 env steps taken in this episode
+    time: jax.Array  # () s, t_start + step / control_freq
+    reward: jax.Array  # () reward of the last step
+    terminated: jax.Array  # () bool: a rate left its soft limit or the state turned non-finite
+    truncated: jax.Array  # () bool: the episode reached t_end without terminating
+    final_obs: jax.Array  # (6,) observation before an auto-reset replaced it (obs otherwise)
+    params: EnvParams  # physical parameters of this episode (per env under domain randomisation)
+    key: jax.Array  # PRNG key for the next random draw
+
+    @property
+    def done(self) -> jax.Array:
+        """Whether the episode ended at the last step."""
+        return self.terminated | self.truncated
+
+
+@struct.dataclass
+class QuadSimEnv:
+    """Quadcopter attitude tracking with QuadSim's rotational dynamics.
+
+    - observation: float (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi).
+    - action: float (3,) in [-1, 1], scaled to torques `a * params.u_limit`; values outside are clipped
+      and non-finite entries are replaced by 0 (no torque), so no action can poison the state.
+    - reward: float () `-(e'Qe + u'Ru) / (sum q_c + sum r_c)` on the true error after the step.
+    - termination: a rate leaves its soft limit (if `terminate_on_soft_limit`) or the state is non-finite.
+    - truncation: `t_end` reached; never reported as termination.
+    """
+
+    config: EnvConfig = struct.field(pytree_node=False)
+    params: EnvParams
+
+    @property
+    def observation_size(self) -> int:
+        """Length of the observation vector."""
+        return OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        """Length of the action vector."""
+        return ACTION_SIZE
+
+    def reset(self, key: jax.Array, params: EnvParams | None = None) -> EnvState:
+        """Starts an episode from the initial state with a reference drawn as configured."""
+        params = self.params if params is None else params
+        key, k_params, k_x0, k_ref, k_obs = jax.random.split(key, 5)
+        params = self._draw_params(k_params, params)
+        x = self._initial_state(k_x0, params)
+        return self._begin(key, k_ref, k_obs, x, params)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Advances one control period with `action` held over the integrator substeps."""
+        cfg, params = self.config, state.params
+        action = sanitize_action(action)
+        if cfg.action_delay:
+            queue = jnp.concatenate([state.action_queue[1:], action[None]], axis=0)
+            action = state.action_queue[0]
+        else:
+            queue = state.action_queue
+        command = action * params.u_limit
+        if cfg.motor_saturation:
+            command = dynamics.saturate_at_motors(command, params)
+
+        key = state.key
+        if cfg.stochastic:
+            key, k_process, k_measure = jax.random.split(key, 3)
+            process_noise = _gaussian(k_process, params.process_noise_mean, params.process_noise_var)
+        else:
+            process_noise = None
+
+        x, torque = self._integrate(state.x, state.torque, command, process_noise, params)
+        x = dynamics.wrap_angles(x)
+        x_measured = self._measure(k_measure, x, params) if cfg.stochastic else x
+        obs = tracking_error(state.reference, x_measured)
+        step = state.step + 1
+        terminated = ~jnp.all(jnp.isfinite(x))
+        if cfg.terminate_on_soft_limit:
+            terminated |= exceeds_soft_limits(x, params)
+        return state.replace(
+            x=x,
+            x_measured=x_measured,
+            obs=obs,
+            torque=torque,
+            action_queue=queue,
+            step=step,
+            time=self._time(step),
+            reward=reward(tracking_error(state.reference, x), torque, params),
+            terminated=terminated,
+            truncated=(step >= cfg.episode_steps) & ~terminated,
+            final_obs=obs,
+            key=key,
+        )
+
+    def step_autoreset(self, state: EnvState, action: jax.Array, params: EnvParams | None = None) -> EnvState:
+        """`step`, then a genuinely new episode where it ended; `final_obs` keeps the last observation.
+
+        Reward and flags stay those of the finished step. The new episode draws a new reference and new
+        randomised parameters from the state's key; in "persistent" mode the dynamics state carries over
+        unless it left its soft limits.
+        """
+        stepped = self.step(state, action)
+        fresh = self.next_episode(stepped, params)
+        fresh = fresh.replace(
+            reward=stepped.reward,
+            terminated=stepped.terminated,
+            truncated=stepped.truncated,
+            final_obs=stepped.obs,
+        )
+        return jax.tree.map(lambda new, old: jnp.where(stepped.done, new, old), fresh, stepped)
+
+    def next_episode(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
+        """The first state of the episode after `state`, honouring `reset_mode`."""
+        if self.config.reset_mode == "fresh":
+            return self.reset(state.key, params)
+        params = self.params if params is None else params
+        key, k_params, k_x0, k_ref, k_obs = jax.random.split(state.key, 5)
+        new_params = self._draw_params(k_params, params)
+        keep = jnp.all(jnp.isfinite(state.x)) & ~exceeds_soft_limits(state.x, state.params)
+        x = jnp.where(keep, state.x, self._initial_state(k_x0, new_params))
+        return self._begin(key, k_ref, k_obs, x, new_params)
+
+    def _begin(self, key, k_ref, k_obs, x, params) -> EnvState:
+        reference = self._draw_reference(k_ref, params)
+        x_measured = self._measure(k_obs, x, params) if self.config.stochastic else x
+        obs = tracking_error(reference, x_measured)
+        dtype = x.dtype
+        return EnvState(
+            x=x,
+            x_measured=x_measured,
+            obs=obs,
+            reference=reference,
+            torque=jnp.zeros(ACTION_SIZE, dtype),
+            action_queue=jnp.zeros((self.config.action_delay, ACTION_SIZE), dtype),
+            step=jnp.zeros((), jnp.int32),
+            time=self._time(jnp.zeros((), jnp.int32)),
+            reward=jnp.zeros((), dtype),
+            terminated=jnp.zeros((), bool),
+            truncated=jnp.zeros((), bool),
+            final_obs=obs,
+            params=params,
+            key=key,
+        )
+
+    def _integrate(self, x, torque, command, process_noise, params):
+        cfg = self.config
+        tableau = TABLEAUX[cfg.integrator]
+        field = dynamics.vector_field(cfg.nonlinear)
+        h = jnp.asarray(1.0 / cfg.sim_freq, x.dtype)
+        lag = jnp.where(params.actuator_tau > 0, -jnp.expm1(-h / params.actuator_tau), 1.0)
+
+        def substep(_, carry):
+            xi, ui = carry
+            ui = ui + lag * (command - ui)
+            if process_noise is None:
+                rhs = lambda z: field(z, ui, params)  # noqa: E731
+            else:
+                rhs = lambda z: tuple(dz + w for dz, w in zip(field(z, ui, params), noise))  # noqa: E731
+            return rk_step(tableau, rhs, xi, h), ui
+
+        noise = None if process_noise is None else dynamics.components(process_noise)
+        z, torque = jax.lax.fori_loop(0, cfg.substeps, substep, (dynamics.components(x), torque), unroll=True)
+        return jnp.stack(z), torque
+
+    def _measure(self, key, x, params):
+        return x + _gaussian(key, params.measurement_noise_mean, params.measurement_noise_var)
+
+    def _time(self, step):
+        return self.config.t_start + step.astype(self.params.mass.dtype) * self.config.dt
+
+    def _initial_state(self, key, params):
+        x = params.initial_state
+        if self.config.random_initial_attitude:
+            angles = jax.random.uniform(key, (3,), x.dtype, -jnp.pi, jnp.pi)
+            x = x.at[np.array(ANGLE_INDEX)].set(angles)
+        return x
+
+    def _draw_reference(self, key, params):
+        mode = self.config.reference_mode
+        if mode == "constant":
+            return params.reference
+        dtype = params.reference.dtype
+        k_angles, k_axis = jax.random.split(key)
+        angles = jax.random.uniform(k_angles, (3,), dtype, -jnp.pi, jnp.pi)
+        if mode == "random_axis":
+            axis = jax.random.randint(k_axis, (), 0, 3)
+            angles = jnp.where(jnp.arange(3) == axis, angles, params.reference[np.array(ANGLE_INDEX)])
+        return jnp.zeros(OBS_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles)
+
+    def _draw_params(self, key, params):
+        cfg = self.config
+        if not cfg.randomizes_params:
+            return params
+        k_inertia, k_motor = jax.random.split(key)
+        dtype = params.inertia.dtype
+        r_i, r_m = cfg.inertia_randomization, cfg.motor_randomization
+        inertia_scale = jax.random.uniform(k_inertia, (3,), dtype, 1.0 - r_i, 1.0 + r_i)
+        motor_scale = jax.random.uniform(k_motor, (2,), dtype, 1.0 - r_m, 1.0 + r_m)
+        return params.replace(
+            inertia=params.inertia * inertia_scale,
+            thrust_coeff=params.thrust_coeff * motor_scale[0],
+            drag_coeff=params.drag_coeff * motor_scale[1],
+        )
+
+
+def sanitize_action(action: jax.Array) -> jax.Array:
+    """Clips an action to [-1, 1]^3 and replaces non-finite entries by 0."""
+    action = jnp.asarray(action)
+    return jnp.where(jnp.isfinite(action), jnp.clip(action, -1.0, 1.0), 0.0)
+
+
+def tracking_error(reference: jax.Array, x: jax.Array) -> jax.Array:
+    """`reference - x` with angle errors wrapped to [-pi, pi)."""
+    return dynamics.wrap_angles(reference - x)
+
+
+def reward(error: jax.Array, torque: jax.Array, params: EnvParams) -> jax.Array:
+    """Negative normalised quadratic cost of a tracking error and a torque."""
+    cost = jnp.sum(params.q_matrix_diag * error**2) + jnp.sum(params.r_matrix_diag * torque**2)
+    return -cost / params.cost_normaliser
+
+
+def exceeds_soft_limits(x: jax.Array, params: EnvParams) -> jax.Array:
+    """Whether any rate of `x` is beyond its soft limit."""
+    return jnp.any(jnp.abs(x[np.array(RATE_INDEX)]) > params.soft_rate_limit)
+
+
+def _gaussian(key, mean, var):
+    return mean + jnp.sqrt(var) * jax.random.normal(key, mean.shape, mean.dtype)
+
+
+_CONFIG_FIELDS = {f for f in EnvConfig.__dataclass_fields__}
+
+
+def make(**kwargs: Any) -> QuadSimEnv:
+    """Builds an environment; each keyword is an `EnvConfig` field or an `EnvParams` field.
+
+    Giving `reference` without `reference_mode` selects the constant reference.
+    """
+    config_kwargs = {k: v for k, v in kwargs.items() if k in _CONFIG_FIELDS}
+    param_kwargs = {k: v for k, v in kwargs.items() if k not in _CONFIG_FIELDS}
+    if kwargs.get("reference") is not None and "reference_mode" not in kwargs:
+        config_kwargs["reference_mode"] = "constant"
+    try:
+        params = make_params(**param_kwargs)
+    except TypeError as error:
+        raise TypeError(f"{error}; or a setting: {sorted(_CONFIG_FIELDS)}") from None
+    return QuadSimEnv(config=EnvConfig(**config_kwargs), params=params)
+
+
+PAPER_INITIAL_STATE = (np.pi / 4, 0.0, 0.0, 0.0, 0.0, 0.0)
+PAPER_REFERENCE = (1.0, 0.0, 1.0, 0.0, 1.0, 0.0)
+
+
+def make_paper_eval(nonlinear: bool = False, stochastic: bool = False, **kwargs: Any) -> QuadSimEnv:
+    """The paper's step test (Table 3, Figure 2): x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s."""
+    kwargs = {"initial_state": PAPER_INITIAL_STATE, "reference": PAPER_REFERENCE, **kwargs}
+    return make(nonlinear=nonlinear, stochastic=stochastic, **kwargs)

@@ -1,0 +1,98 @@
+"""Fixed-step explicit Runge-Kutta integration over Butcher tableaux held as data."""
+
+from __future__ import annotations
+
+import dataclasses
+from fractions import Fraction
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+PyTree = Any
+VectorField = Callable[[PyTree], PyTree]
+
+
+@dataclasses.dataclass(frozen=True)
+class ButcherTableau:
+    """Explicit tableau: `a` strictly lower triangular rows, weights `b`, nodes `c`; validated once."""
+
+    name: str
+    a: tuple[tuple[float, ...], ...]  # row i holds a[i][0..i-1]
+    b: tuple[float, ...]
+    c: tuple[float, ...]
+    order: int
+
+    def __post_init__(self):
+        stages = len(self.b)
+        if len(self.c) != stages or len(self.a) != stages:
+            raise ValueError(f"{self.name}: a, b and c must all have {stages} stages")
+        for i, row in enumerate(self.a):
+            if len(row) != i:
+                raise ValueError(f"{self.name}: row {i} of a must have {i} entries, got {len(row)}")
+            if not np.isclose(sum(row), self.c[i], rtol=0, atol=1e-14):
+                raise ValueError(f"{self.name}: row {i} of a sums to {sum(row)}, not c[{i}] = {self.c[i]}")
+        if not np.isclose(sum(self.b), 1.0, rtol=0, atol=1e-14):
+            raise ValueError(f"{self.name}: weights b sum to {sum(self.b)}, not 1")
+
+    @property
+    def stages(self) -> int:
+        """Number of vector-field evaluations per step."""
+        return len(self.b)
+
+
+def _tableau(name: str, a, b, c, order: int) -> ButcherTableau:
+    as_float = lambda row: tuple(float(Fraction(v)) for v in row)  # noqa: E731
+    return ButcherTableau(name, tuple(as_float(r) for r in a), as_float(b), as_float(c), order)
+
+
+# Dormand-Prince 5(4) with its fifth-order weights. Its seventh (FSAL) stage only feeds the embedded
+# fourth-order error estimate, which a fixed step does not use, so it is left out.
+DOPRI5 = _tableau(
+    "dopri5",
+    a=[
+        [],
+        ["1/5"],
+        ["3/40", "9/40"],
+        ["44/45", "-56/15", "32/9"],
+        ["19372/6561", "-25360/2187", "64448/6561", "-212/729"],
+        ["9017/3168", "-355/33", "46732/5247", "49/176", "-5103/18656"],
+    ],
+    b=["35/384", "0", "500/1113", "125/192", "-2187/6784", "11/84"],
+    c=["0", "1/5", "3/10", "4/5", "8/9", "1"],
+    order=5,
+)
+
+RK4 = _tableau(
+    "rk4",
+    a=[[], ["1/2"], ["0", "1/2"], ["0", "0", "1"]],
+    b=["1/6", "1/3", "1/3", "1/6"],
+    c=["0", "1/2", "1/2", "1"],
+    order=4,
+)
+
+EULER = _tableau("euler", a=[[]], b=["1"], c=["0"], order=1)
+
+TABLEAUX = {t.name: t for t in (DOPRI5, RK4, EULER)}
+
+
+def rk_step(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array) -> PyTree:
+    """One explicit Runge-Kutta step of size `h` for the autonomous field `f` over any pytree state.
+
+    A tuple of scalars keeps every stage elementwise: vmapped, each leaf is one contiguous batch row.
+    """
+
+    def combine(weights, ks):
+        terms = [(w, k) for w, k in zip(weights, ks) if w != 0.0]
+        return jax.tree.map(lambda x0, *kk: x0 + h * sum(w * ki for (w, _), ki in zip(terms, kk)), x, *[k for _, k in terms])
+
+    ks = []
+    for row in tableau.a:
+        ks.append(f(combine(row, ks)))
+    return combine(tableau.b, ks)
+
+
+def integrate(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array, steps: int) -> PyTree:
+    """`steps` fixed steps of size `h`, unrolled into one jitted loop body."""
+    return jax.lax.fori_loop(0, steps, lambda _, xi: rk_step(tableau, f, xi, h), x, unroll=True)
