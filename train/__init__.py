@@ -1,0 +1,1 @@
+"""Training and comparison command lines for quadsim-jax (`python -m train --help`)."""
