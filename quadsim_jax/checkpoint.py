@@ -1,0 +1,120 @@
+"""Agent checkpoints in brax's params format (orbax pytree + network config JSON) and a jittable loader.
+
+A checkpoint folder `<dir>/<step:012d>/` holds the orbax-saved tuple `(normalizer_params, policy_params,
+...)` (PPO adds its value params, for resuming) and `network_config.json`: the algorithm, the network
+factory's keyword arguments, whether observations are normalised, and the observation and action sizes.
+"""
+
+from __future__ import annotations
+
+import functools
+import pathlib
+from typing import Any, Callable
+
+import jax
+
+from quadsim_jax.brax_env import quiet_import
+from quadsim_jax.rollout import Policy, stateless
+
+CONFIG_FILE = "network_config.json"
+ALGORITHMS = ("ppo", "sac", "apg")
+
+_brax_checkpoint = quiet_import("brax.training.checkpoint")
+_NETWORK_MODULES = {
+    "ppo": "brax.training.agents.ppo.networks",
+    "sac": "brax.training.agents.sac.networks",
+    "apg": "brax.training.agents.apg.networks",
+}
+_FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
+
+
+def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
+    """brax's network factory for `algo` with `kwargs` bound (hidden sizes, activation)."""
+    _check_algo(algo)
+    module = quiet_import(_NETWORK_MODULES[algo])
+    return functools.partial(getattr(module, _FACTORIES[algo]), **kwargs)
+
+
+def save(
+    directory: str | pathlib.Path,
+    step: int,
+    params: tuple,
+    algo: str,
+    network_kwargs: dict[str, Any],
+    normalize_observations: bool,
+    observation_size: int,
+    action_size: int,
+) -> pathlib.Path:
+    """Writes `params` and the network config to `directory/<step:012d>`; returns that folder."""
+    _check_algo(algo)
+    config = _brax_checkpoint.network_config(
+        observation_size=observation_size,
+        action_size=action_size,
+        normalize_observations=normalize_observations,
+        network_factory=network_factory(algo, **network_kwargs),
+    )
+    config.algo = algo
+    for name, value in list(config.network_factory_kwargs.items()):
+        if value is None:  # brax saves unset kernel initialisers as null and cannot load them back
+            del config.network_factory_kwargs[name]
+    params = jax.tree.map(jax.device_get, params)
+    _brax_checkpoint.save(pathlib.Path(directory).absolute(), step, params, config, CONFIG_FILE)
+    return pathlib.Path(directory).absolute() / f"{step:012d}"
+
+
+def resolve(path: str | pathlib.Path) -> pathlib.Path:
+    """The checkpoint folder at `path`, or the latest step folder under it."""
+    path = pathlib.Path(path).absolute()
+    if (path / CONFIG_FILE).exists():
+        return path
+    steps = sorted(p for p in path.glob("[0-9]" * 12) if (p / CONFIG_FILE).exists()) if path.is_dir() else []
+    if not steps:
+        raise ValueError(f"path must be a checkpoint folder (holding {CONFIG_FILE}) or contain one; got {path}")
+    return steps[-1]
+
+
+def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:
+    """`(algo, networks, params)` of the checkpoint at `path` (see `resolve`)."""
+    path = resolve(path)
+    config = _brax_checkpoint.load_config(path / CONFIG_FILE)
+    algo = config.algo
+    _check_algo(algo)
+    networks = _brax_checkpoint.get_network(config, network_factory(algo))
+    params = tuple(_brax_checkpoint.load(path))
+    return algo, networks, params
+
+
+def load_config(path: str | pathlib.Path) -> dict[str, Any]:
+    """The saved network config as a plain dict (activation by name)."""
+    import json
+
+    return json.loads((resolve(path) / CONFIG_FILE).read_text())
+
+
+def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
+    """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
+    module = quiet_import(_NETWORK_MODULES[algo])
+    return module.make_inference_fn(networks)(tuple(params[:2]), deterministic=deterministic)
+
+
+def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
+    """A jittable `quadsim_jax.Policy` (normaliser included) from a checkpoint; the mean action by default.
+
+    A stochastic policy (`deterministic=False`) draws its noise from the key given to `Policy.init`.
+    """
+    algo, networks, params = load(path)
+    inference = make_inference(algo, networks, params, deterministic)
+    if deterministic:
+        key = jax.random.PRNGKey(0)
+        return stateless(lambda obs: inference(obs, key)[0])
+
+    def apply(key, obs):
+        key, sample = jax.random.split(key)
+        return inference(obs, sample)[0], key
+
+    return Policy(init=lambda key: key, apply=apply)
+
+
+def _check_algo(algo: str) -> None:
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}; got {algo!r}")
