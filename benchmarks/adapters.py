@@ -1,0 +1,93 @@
+"""Steps per second of the Gymnasium single env, the Gymnasium vector env and the SB3 VecEnv, random actions."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from quadsim_jax.config import EnvConfig
+from quadsim_jax.gym_env import QuadSimGymEnv, QuadSimVectorEnv
+
+WARMUP_CALLS = EnvConfig().episode_steps + 2  # compiles the step and the reset after an episode ends
+
+
+def _rate(step, actions, seconds: float) -> tuple[float, int]:
+    for i in range(WARMUP_CALLS):
+        step(actions[i % len(actions)])
+    calls, start = 0, time.perf_counter()
+    while True:
+        step(actions[calls % len(actions)])
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            return calls / elapsed, calls
+
+
+def _single(settings: dict[str, Any], seconds: float, rng: np.random.Generator) -> dict[str, float]:
+    env = QuadSimGymEnv(**settings)
+    env.reset(seed=0)
+
+    def step(action):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+
+    actions = rng.uniform(-1, 1, (1000, 3)).astype(np.float32)
+    steps_per_s, calls = _rate(step, actions, seconds)
+    return {"steps_per_s": steps_per_s, "steps": calls}
+
+
+def _vector(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
+    env = QuadSimVectorEnv(num_envs, **settings)
+    env.reset(seed=0)
+    actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
+    calls_per_s, calls = _rate(env.step, actions, seconds)
+    return {"env_steps_per_s": calls_per_s * num_envs, "calls": calls, "num_envs": num_envs}
+
+
+def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
+    from quadsim_jax.sb3_vec_env import QuadSimVecEnv
+
+    env = QuadSimVecEnv(num_envs, **settings)
+    env.seed(0)
+    env.reset()
+    actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
+    calls_per_s, calls = _rate(env.step, actions, seconds)
+    return {"env_steps_per_s": calls_per_s * num_envs, "calls": calls, "num_envs": num_envs}
+
+
+def benchmark_adapters(
+    num_envs: int = 1024, seconds: float = 2.0, nonlinear: bool = True, stochastic: bool = False, seed: int = 0
+) -> dict[str, Any]:
+    """Times each adapter under uniform random actions for about `seconds` each (after a warm-up).
+
+    Returns {"single": {...}, "vector": {...}, "sb3": {...} (absent without stable_baselines3), "setup": {...}}.
+    """
+    settings = {"nonlinear": nonlinear, "stochastic": stochastic}
+    rng = np.random.default_rng(seed)
+    results: dict[str, Any] = {
+        "setup": {
+            **settings,
+            "num_envs": num_envs,
+            "seconds": seconds,
+            "backend": jax.default_backend(),
+            "cpu_async_dispatch": bool(jax.config.jax_cpu_enable_async_dispatch),
+        },
+        "single": _single(settings, seconds, rng),
+        "vector": _vector(settings, num_envs, seconds, rng),
+    }
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return results
+    results["sb3"] = _sb3(settings, num_envs, seconds, rng)
+    return results
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(benchmark_adapters(), indent=2))

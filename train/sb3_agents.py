@@ -1,0 +1,154 @@
+"""`python -m train sb3`: the paper's Stable-Baselines3 agents (PPO, SAC, TD3, A2C, DDPG) through the adapter.
+
+Each agent trains with Stable-Baselines3's defaults ("MlpPolicy") on `QuadSimVecEnv` (random references,
+as the paper trained; it trained 2 M steps), is saved as `<out>/<algo>.zip`, and is evaluated exactly like
+the JAX agents: `quadsim_jax.evaluation` on the paper's test (`<out>/comparison.md`, `.csv`, `figure2.png`)
+and, with `--robust N`, on N random episodes per variant (`<out>/robust.md`, `.csv`). The evaluation runs the
+model's deterministic `predict` inside the jitted rollout through `jax.pure_callback` (`sb3_policy`), so
+its computation time includes the torch forward pass, as the paper's did.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from quadsim_jax import evaluation
+from quadsim_jax.env import ACTION_SIZE
+from quadsim_jax.metrics import METRICS
+from quadsim_jax.rollout import Policy
+
+ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
+PAPER_TIMESTEPS = 2_000_000
+
+
+def sb3_policy(model: Any) -> Policy:
+    """An SB3 model's deterministic `predict` as a `Policy`, callable under jit and vmap via `jax.pure_callback`."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        return np.asarray(action, dtype=obs.dtype).reshape(obs.shape[:-1] + (ACTION_SIZE,))
+
+    def apply(state, obs):
+        result = jax.ShapeDtypeStruct(obs.shape[:-1] + (ACTION_SIZE,), obs.dtype)
+        return jax.pure_callback(act, result, obs, vmap_method="broadcast_all"), state
+
+    return Policy(init=lambda key: (), apply=apply)
+
+
+def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
+    """The command's options."""
+    parser = argparse.ArgumentParser(prog=f"python -m train {command}", description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", default=",".join(ALGORITHMS), help=f"comma-separated among {','.join(ALGORITHMS)}")
+    parser.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="env steps per agent (paper: 2 M)")
+    parser.add_argument("--num-envs", type=int, default=1, help="envs in the training VecEnv")
+    parser.add_argument("--nonlinear", action=argparse.BooleanOptionalAction, default=False, help="training model")
+    parser.add_argument("--stochastic", action=argparse.BooleanOptionalAction, default=False, help="training noise")
+    parser.add_argument("--seed", type=int, default=0, help="seed of training and evaluation")
+    parser.add_argument("--out", default="results/sb3", help="output folder (created if missing)")
+    parser.add_argument("--eval-only", action="store_true", help="load <out>/<algo>.zip instead of training")
+    parser.add_argument(
+        "--variants", default=",".join(evaluation.VARIANTS), help="comma-separated variants of the paper's test"
+    )
+    parser.add_argument("--robust", type=int, default=0, metavar="N", help="also run N random episodes per variant")
+    parser.add_argument("--timing-repeats", type=int, default=3, help="timed calls per episode (median)")
+    parser.add_argument("--device", default="cpu", help="torch device for the agents")
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads (small MLPs gain little)")
+    return parser
+
+
+def _split(text: str) -> list[str]:
+    return [item.strip() for item in text.split(",") if item.strip()]
+
+
+def _validate(args: argparse.Namespace) -> tuple[list[str], tuple[str, ...]]:
+    algos = _split(args.algos)
+    unknown = [a for a in algos if a not in ALGORITHMS]
+    if unknown or not algos:
+        raise ValueError(f"--algos must be among {list(ALGORITHMS)}; got {args.algos!r}")
+    variants = tuple(_split(args.variants))
+    unknown = [v for v in variants if v not in evaluation.VARIANTS]
+    if unknown or not variants:
+        raise ValueError(f"--variants must be among {list(evaluation.VARIANTS)}; got {args.variants!r}")
+    if args.timesteps < 1:
+        raise ValueError(f"--timesteps must be a positive number of env steps; got {args.timesteps}")
+    if args.num_envs < 1:
+        raise ValueError(f"--num-envs must be at least 1; got {args.num_envs}")
+    if args.robust < 0 or args.robust == 1:
+        raise ValueError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
+    if args.torch_threads < 1:
+        raise ValueError(f"--torch-threads must be at least 1; got {args.torch_threads}")
+    return algos, variants
+
+
+def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """Trains one agent with SB3 defaults on the VecEnv; returns the model and a training summary."""
+    import stable_baselines3
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from quadsim_jax.sb3_vec_env import QuadSimVecEnv
+
+    venv = VecMonitor(QuadSimVecEnv(args.num_envs, nonlinear=args.nonlinear, stochastic=args.stochastic))
+    venv.seed(args.seed)
+    model = getattr(stable_baselines3, ALGORITHMS[algo])("MlpPolicy", venv, seed=args.seed, device=args.device)
+    start = time.perf_counter()
+    model.learn(total_timesteps=args.timesteps)
+    seconds = time.perf_counter() - start
+    returns = [episode["r"] for episode in model.ep_info_buffer]
+    summary = {
+        "timesteps": int(model.num_timesteps),
+        "train_seconds": seconds,
+        "env_steps_per_s": model.num_timesteps / seconds,
+        "last_episodes": len(returns),
+        "mean_episode_return": float(np.mean(returns)) if returns else None,
+    }
+    return model, summary
+
+
+def main(command: str = "sb3", argv: list[str] | None = None) -> int:
+    """Trains (or loads) the selected agents, evaluates them and writes tables, figure and a summary."""
+    args = build_parser(command).parse_args(argv)
+    algos, variants = _validate(args)
+    import stable_baselines3
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
+
+    os.makedirs(args.out, exist_ok=True)
+    key = jax.random.PRNGKey(args.seed)
+    results, robust, training = {}, {}, {}
+    for algo in algos:
+        path = os.path.join(args.out, f"{algo}.zip")
+        if args.eval_only:
+            if not os.path.exists(path):
+                raise ValueError(f"--eval-only needs a saved agent at {path}")
+            model = getattr(stable_baselines3, ALGORITHMS[algo]).load(path, device=args.device)
+        else:
+            model, training[algo] = train_agent(algo, args)
+            model.save(path)
+            print(f"{algo}: trained {training[algo]['timesteps']} steps in {training[algo]['train_seconds']:.1f} s")
+        name = ALGORITHMS[algo]
+        policy = sb3_policy(model)
+        results[name] = evaluation.evaluate(policy, key, variants, timing_repeats=args.timing_repeats)
+        for variant, result in results[name].items():
+            cells = ", ".join(f"{m}={result.summary[m][0]:.4g}" for m in METRICS)
+            print(f"{name:>5} | {variant:<24} | {cells}", flush=True)
+        if args.robust:
+            robust[name] = evaluation.evaluate_robust(policy, key, args.robust, variants)
+    paths = list(evaluation.write_tables(results, args.out, "comparison"))
+    trajectories = {name: {v: r.trajectory for v, r in per.items()} for name, per in results.items()}
+    paths.append(evaluation.plot_responses(trajectories, os.path.join(args.out, "figure2.png")))
+    if robust:
+        paths += evaluation.write_tables(robust, args.out, "robust")
+    summary_path = os.path.join(args.out, "training.json")
+    with open(summary_path, "w") as f:
+        json.dump({"settings": vars(args), "training": training}, f, indent=2)
+    paths.append(summary_path)
+    print("wrote " + ", ".join(paths))
+    return 0
