@@ -1,0 +1,58 @@
+"""A plain numpy/scipy restatement of the paper-era QuadSim env step (scipy RK45, max_step = 1/250)."""
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+INERTIA = np.array([0.0213, 0.02217, 0.0282])
+MASS, GRAVITY, ARM, B, K, W_MAX = 1.587, 9.81, 0.243, 3.7102e-5, 7.6933e-7, 494.27
+W_MIN2 = MASS * GRAVITY / (4 * B)
+U_MAX = np.array([ARM * B * (W_MAX**2 - W_MIN2), ARM * B * (W_MAX**2 - W_MIN2), 2 * K * (W_MAX**2 - W_MIN2)])
+SOFT = np.array([np.pi, 35.0, np.pi, 35.0, np.pi, 35.0])
+Q_C = np.array([200.0, 1, 200, 1, 200, 1])
+R_C = np.array([10.0, 10, 10])
+Q = np.diag(Q_C / SOFT**2)
+R = np.diag(R_C / U_MAX**2)
+
+
+def wrap(e):
+    e = np.array(e, dtype=np.float64)
+    e[::2] = (e[::2] + np.pi) % (2 * np.pi) - np.pi
+    return e
+
+
+def xdot(x, u, nonlinear):
+    ixx, iyy, izz = INERTIA
+    p, q, r = x[1], x[3], x[5]
+    if nonlinear:
+        pd, qd, rd = ((iyy - izz) * q * r + u[0]) / ixx, ((izz - ixx) * p * r + u[1]) / iyy, ((ixx - iyy) * p * q + u[2]) / izz
+    else:
+        pd, qd, rd = u / INERTIA
+    return np.array([p, pd, q, qd, r, rd])
+
+
+class PaperQuadSim:
+    """One env, stepped at 50 Hz with scipy's RK45 (max_step 1/250) as the paper did."""
+
+    def __init__(self, nonlinear, x0, reference, dt=0.02, rtol=1e-3, atol=1e-6):
+        self.nonlinear, self.dt, self.rtol, self.atol = nonlinear, dt, rtol, atol
+        self.x = np.array(x0, dtype=np.float64)
+        self.reference = np.array(reference, dtype=np.float64)
+
+    def observe(self, v):
+        return wrap(self.reference - (self.x + v))
+
+    def step(self, action, w=np.zeros(6), v=np.zeros(6)):
+        u = np.clip(action, -1, 1) * U_MAX
+        sol = solve_ivp(
+            lambda t, x: xdot(x, u, self.nonlinear) + w,
+            (0.0, self.dt),
+            self.x,
+            method="RK45",
+            max_step=1 / 250,
+            rtol=self.rtol,
+            atol=self.atol,
+        )
+        self.x = wrap(sol.y[:, -1])
+        e = wrap(self.reference - self.x)
+        cost = (e @ Q @ e + u @ R @ u) / (Q_C.sum() + R_C.sum())
+        return self.observe(v), -cost

@@ -1,0 +1,53 @@
+"""The JAX env against a plain numpy/scipy restatement of the paper's env, over whole episodes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import quadsim_jax
+from tests.paper_reference import U_MAX, PaperQuadSim, wrap
+
+VARIANTS = [(False, False), (True, False), (False, True), (True, True)]
+
+
+def _noise(key, params):
+    """The env's documented draw order: key, k_process, k_measure = split(state.key, 3)."""
+    _, k_process, k_measure = jax.random.split(key, 3)
+    w = params.process_noise_mean + jnp.sqrt(params.process_noise_var) * jax.random.normal(k_process, (6,), jnp.float64)
+    v = params.measurement_noise_mean + jnp.sqrt(params.measurement_noise_var) * jax.random.normal(k_measure, (6,), jnp.float64)
+    return np.asarray(w), np.asarray(v)
+
+
+@pytest.mark.parametrize("nonlinear, stochastic", VARIANTS, ids=["lin-det", "nonlin-det", "lin-sto", "nonlin-sto"])
+def test_episode_matches_paper_restatement(nonlinear, stochastic):
+    with jax.enable_x64(True):
+        env = quadsim_jax.make(nonlinear=nonlinear, stochastic=stochastic, terminate_on_soft_limit=False)
+        state = env.reset(jax.random.key(7))
+        assert np.all(np.asarray(state.reference[1::2]) == 0)
+        reference_env = PaperQuadSim(nonlinear, np.zeros(6), np.asarray(state.reference))
+        if not stochastic:
+            np.testing.assert_allclose(np.asarray(state.obs), reference_env.observe(np.zeros(6)), atol=1e-12)
+        step = jax.jit(env.step)
+        rng = np.random.default_rng(0)
+        gains = np.array([2.0, 0.4])
+        rewards, reference_rewards = [], []
+        for _ in range(env.config.episode_steps):
+            obs = np.asarray(state.obs)
+            action = np.clip(gains[0] * obs[::2] + gains[1] * obs[1::2] + 0.2 * rng.standard_normal(3), -1, 1)
+            w, v = _noise(state.key, env.params) if stochastic else (np.zeros(6), np.zeros(6))
+            state = step(state, jnp.asarray(action))
+            reference_obs, reference_reward = reference_env.step(action, w, v)
+            np.testing.assert_allclose(np.asarray(state.x), reference_env.x, atol=2e-6)
+            np.testing.assert_allclose(wrap(np.asarray(state.obs) - reference_obs), 0.0, atol=2e-6)
+            rewards.append(float(state.reward))
+            reference_rewards.append(reference_reward)
+        np.testing.assert_allclose(rewards, reference_rewards, rtol=1e-5, atol=1e-9)
+        assert bool(state.truncated) and not bool(state.terminated)
+
+
+def test_torque_scaling_is_the_papers_u_max():
+    env = quadsim_jax.make()
+    np.testing.assert_allclose(np.asarray(env.params.u_max), U_MAX, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(env.params.u_max), [1.2568, 1.2568, 0.21449], rtol=1e-4)
+    assert float(env.params.w_hover) == pytest.approx(323.9, abs=0.05)
