@@ -81,11 +81,21 @@ def rk_step(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array) ->
     """One explicit Runge-Kutta step of size `h` for the autonomous field `f` over any pytree state.
 
     A tuple of scalars keeps every stage elementwise: vmapped, each leaf is one contiguous batch row.
+    The step size is folded into the tableau coefficients, so each stage costs one multiply-add per term.
     """
 
     def combine(weights, ks):
-        terms = [(w, k) for w, k in zip(weights, ks) if w != 0.0]
-        return jax.tree.map(lambda x0, *kk: x0 + h * sum(w * ki for (w, _), ki in zip(terms, kk)), x, *[k for _, k in terms])
+        terms = [(h * w, k) for w, k in zip(weights, ks) if w != 0.0]
+        if not terms:
+            return x
+
+        def leaf(x0, *kk):
+            increment = terms[0][0] * kk[0]
+            for (c, _), ki in zip(terms[1:], kk[1:]):
+                increment = increment + c * ki
+            return x0 + increment
+
+        return jax.tree.map(leaf, x, *[k for _, k in terms])
 
     ks = []
     for row in tableau.a:
@@ -93,6 +103,8 @@ def rk_step(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array) ->
     return combine(tableau.b, ks)
 
 
-def integrate(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array, steps: int) -> PyTree:
-    """`steps` fixed steps of size `h`, unrolled into one jitted loop body."""
-    return jax.lax.fori_loop(0, steps, lambda _, xi: rk_step(tableau, f, xi, h), x, unroll=True)
+def integrate(
+    tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array, steps: int, unroll: int | bool = 1
+) -> PyTree:
+    """`steps` fixed steps of size `h` in a `fori_loop` (`unroll=True` inlines them all)."""
+    return jax.lax.fori_loop(0, steps, lambda _, xi: rk_step(tableau, f, xi, h), x, unroll=unroll)
