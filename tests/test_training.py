@@ -1,0 +1,151 @@
+"""Training through the CLI: PPO learns, every command runs end to end, and two host devices work."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from quadsim_jax import checkpoint, make_paper_eval, make_params, rollout, stateless
+from train import brax_cli
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+TINY = ["--num-envs", "32", "--num-evals", "2"]
+
+
+def _paper_reward(out: pathlib.Path) -> float:
+    metrics = json.loads((out / "metrics.json").read_text())
+    return metrics["paper_test"]["linear deterministic"]["summary"]["total_reward"]["mean"]
+
+
+def _zero_torque_reward() -> float:
+    """Closed form: with no torque the paper's test holds x0, so each of its 250 steps costs e'Qe / sum(c)."""
+    params = make_params()
+    error = np.array([1.0 - np.pi / 4, 0.0, 1.0, 0.0, 1.0, 0.0])
+    q = np.array([200.0, 1.0, 200.0, 1.0, 200.0, 1.0]) / np.array([np.pi, 35.0] * 3) ** 2
+    assert np.allclose(q, np.asarray(params.q_matrix_diag), rtol=1e-6)
+    return -250 * float(error**2 @ q) / (603.0 + 30.0)
+
+
+def _random_policy_reward() -> float:
+    """Mean total reward of uniform random actions on the paper's test over 32 episodes."""
+    env = make_paper_eval()
+
+    def episode(key):
+        k_run, k_act = jax.random.split(key)
+        policy = stateless(lambda obs: jnp.zeros(3))
+        policy = policy._replace(
+            init=lambda k: k_act,
+            apply=lambda k, obs: (jax.random.uniform(k, (3,), minval=-1.0, maxval=1.0), jax.random.split(k)[0]),
+        )
+        return rollout(env, policy, k_run)[0].total_reward
+
+    return float(jnp.mean(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(0), 32))))
+
+
+@pytest.mark.slow
+def test_short_ppo_run_learns(tmp_path):
+    """300 k steps of PPO must at least halve the cost of doing nothing and beat random actions by as much.
+
+    Doing nothing costs about -16.4 on the paper's test (closed form); random actions do no better. A
+    controller that reaches the reference in about a second (the yaw axis needs ~0.7 s at full torque) scores
+    near -1; halving the do-nothing cost is far above chance and reachable early in training.
+    """
+    zero, random = _zero_torque_reward(), _random_policy_reward()
+    assert zero == pytest.approx(-16.4, abs=0.1)
+    out = tmp_path / "run"
+    assert brax_cli.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
+    learned = _paper_reward(out)
+    assert learned > 0.5 * zero and learned > 0.5 * random, (learned, zero, random)
+
+
+def _check_run_folder(out: pathlib.Path, algo: str) -> None:
+    for name in ("config.json", "metrics.json", "metrics.md", "metrics.csv", "training_curve.png", "step_response.png"):
+        assert (out / name).is_file(), name
+    config = json.loads((out / "config.json").read_text())
+    assert config["algo"] == algo and config["hyperparameters"]["num_envs"] == 32
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["paper_test"]) == {
+        "linear deterministic",
+        "linear stochastic",
+        "nonlinear deterministic",
+        "nonlinear stochastic",
+    }
+    policy = checkpoint.load_policy(metrics["checkpoints"][0])
+    trajectory, _ = jax.jit(lambda k: rollout(make_paper_eval(), policy, k))(jax.random.PRNGKey(0))
+    rewards = np.asarray(trajectory.reward)
+    terminated = np.asarray(trajectory.terminated)
+    end = int(np.argmax(terminated)) + 1 if terminated.any() else rewards.size
+    assert _paper_reward(out) == pytest.approx(float(np.sum(rewards[:end])), rel=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "algo, budget",
+    [
+        ("ppo", ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4"]),
+        ("sac", ["--num-timesteps", "4000", "--min-replay-size", "256", "--grad-updates-per-step", "1"]),
+        ("apg", ["--num-timesteps", "4000", "--horizon-length", "8"]),
+    ],
+)
+def test_cli_end_to_end_tiny_budget(tmp_path, algo, budget):
+    out = tmp_path / algo
+    assert brax_cli.main(algo, TINY + budget + ["--out", str(out)]) == 0
+    _check_run_folder(out, algo)
+
+
+@pytest.mark.slow
+def test_resume_from_checkpoint_and_seeds(tmp_path):
+    first = tmp_path / "first"
+    budget = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4"]
+    assert brax_cli.main("ppo", budget + ["--out", str(first), "--seeds", "2"]) == 0
+    metrics = json.loads((first / "metrics.json").read_text())
+    assert len(metrics["checkpoints"]) == 2
+    summary = metrics["paper_test"]["linear deterministic"]["summary"]["total_reward"]
+    values = metrics["paper_test"]["linear deterministic"]["values"]["total_reward"]
+    assert summary["n"] == 2 and summary["mean"] == pytest.approx(np.mean(values), rel=1e-6)
+    from scipy import stats
+
+    half = stats.t.ppf(0.975, 1) * np.std(values, ddof=1) / np.sqrt(2)
+    assert summary["ci95"] == pytest.approx(half, rel=1e-6)
+    second = tmp_path / "second"
+    assert brax_cli.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
+    assert json.loads((second / "config.json").read_text())["resume"] == metrics["checkpoints"][0]
+
+
+def test_help_lists_hyperparameters_and_env_settings(capsys):
+    with pytest.raises(SystemExit):
+        brax_cli.main("ppo", ["--help"])
+    text = capsys.readouterr().out
+    for flag in ("--num-timesteps", "--unroll-length", "--entropy-cost", "--seeds", "--resume", "--nonlinear", "--t-end"):
+        assert flag in text
+
+
+def test_bad_settings_are_rejected(capsys):
+    assert brax_cli.main("ppo", ["--num-envs", "30"]) == 2
+    assert "batch_size * num_minibatches must be a multiple of num_envs" in capsys.readouterr().err
+    assert brax_cli.main("apg", ["--resume", "somewhere"]) == 2
+    assert "resume" in capsys.readouterr().err
+    assert brax_cli.main("ppo", ["--integrator", "leapfrog"]) == 2
+    assert "integrator" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_two_forced_host_devices(tmp_path):
+    """brax's pmap path on two CPU devices (XLA_FLAGS must be set before jax starts: a subprocess)."""
+    out = tmp_path / "pmap"
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    args = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4", "--out", str(out)]
+    result = subprocess.run(
+        [sys.executable, "-m", "train", "ppo", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=900
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "2 device(s)" in result.stdout
+    assert "Failed to import warp" not in result.stdout + result.stderr
+    assert json.loads((out / "config.json").read_text())["devices"] == 2
+    _check_run_folder(out, "ppo")
