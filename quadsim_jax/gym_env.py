@@ -167,7 +167,22 @@ def make_spaces(env: QuadSimEnv) -> tuple[spaces.Box, spaces.Box]:
 
 
 class BatchedCore:
-    """Jitted batched reset and step functions of a core env over a packed device state."""
+    """Jitted batched reset and step functions of a core env over a packed device state.
+
+    `BatchedCore.of(env, fields)` shares one instance, hence one set of compiled functions, between
+    adapters built from equal envs.
+    """
+
+    _shared: dict[Any, BatchedCore] = {}
+
+    @classmethod
+    def of(cls, env: QuadSimEnv, fields: tuple[str, ...]) -> BatchedCore:
+        """The shared instance for `env` (compared by settings and parameter values) and `fields`."""
+        values = tuple((str(leaf.dtype), np.asarray(leaf).tobytes()) for leaf in jax.tree.leaves(env.params))
+        key = (env.config, fields, values)
+        if key not in cls._shared:
+            cls._shared[key] = cls(env, fields)
+        return cls._shared[key]
 
     def __init__(self, env: QuadSimEnv, fields: tuple[str, ...]):
         self.env = env
@@ -293,7 +308,7 @@ class QuadSimGymEnv(gymnasium.Env):
         self.env = make_core(env, kwargs)
         self.render_mode = render_mode
         self.observation_space, self.action_space = make_spaces(self.env)
-        self._core = BatchedCore(self.env, STEP_FIELDS + INFO_FIELDS)
+        self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
         self._true = np.ones(1, bool)
 
@@ -361,7 +376,7 @@ class QuadSimVectorEnv(VectorEnv):
         self.single_observation_space, self.single_action_space = make_spaces(self.env)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._core = BatchedCore(self.env, STEP_FIELDS + INFO_FIELDS)
+        self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):

@@ -53,7 +53,7 @@ class QuadSimVecEnv(VecEnv):
             "config": self.env.config,
             "params": self.env.params,
         }
-        self._core = BatchedCore(self.env, STEP_FIELDS)
+        self._core = BatchedCore.of(self.env, STEP_FIELDS)
         self._words: jax.Array | None = None
         self._actions: np.ndarray | None = None
         super().__init__(int(num_envs), observation_space, action_space)

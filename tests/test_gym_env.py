@@ -1,0 +1,159 @@
+"""Gymnasium adapters: checker, agreement with the core, gymnasium's own vector autoreset, spaces, errors."""
+
+import math
+import warnings
+
+import gymnasium
+import jax
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from quadsim_jax import make
+from quadsim_jax.gym_env import VARIANTS, QuadSimGymEnv, QuadSimVectorEnv, register_envs
+
+register_envs()
+SHORT = {"t_end": 0.2}  # 10 steps per episode
+
+
+@pytest.mark.parametrize("env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"])
+def test_gymnasium_check_env_passes_without_warnings(env_id):
+    env = gymnasium.make(env_id, disable_env_checker=True).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env)
+
+
+def test_registered_ids_build_their_variant_and_pass_keywords_through():
+    assert len(VARIANTS) == 4
+    for env_id, settings in VARIANTS.items():
+        env = gymnasium.make(env_id, t_end=1.0, inertia=(0.01, 0.02, 0.03)).unwrapped
+        assert isinstance(env, QuadSimGymEnv)
+        assert (env.env.config.nonlinear, env.env.config.stochastic) == (settings["nonlinear"], settings["stochastic"])
+        assert env.env.config.episode_steps == 50
+        np.testing.assert_allclose(np.asarray(env.env.params.inertia), [0.01, 0.02, 0.03], rtol=1e-6)
+    vec = gymnasium.make_vec("quadsim_jax/LinearStochastic-v0", num_envs=3, t_end=1.0)
+    assert isinstance(vec, QuadSimVectorEnv) and vec.num_envs == 3
+    assert vec.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+
+
+def test_trajectory_equals_the_core_for_the_same_seed_and_actions_across_episodes():
+    settings = dict(nonlinear=True, stochastic=True, reset_mode="persistent", **SHORT)
+    env, core = QuadSimGymEnv(**settings), make(**settings)
+    step, next_episode = jax.jit(core.step), jax.jit(core.next_episode)
+    rng = np.random.default_rng(0)
+    obs, info = env.reset(seed=11)
+    state = core.reset(jax.random.PRNGKey(11))
+    episodes = 0
+    for _ in range(25):
+        np.testing.assert_allclose(obs, np.asarray(state.obs), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(info["x"], np.asarray(state.x), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(info["reference"], np.asarray(state.reference), rtol=1e-6)
+        action = rng.uniform(-1, 1, 3).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        state = step(state, action)
+        assert obs.dtype == np.float32 and isinstance(reward, float)
+        assert math.isclose(reward, float(state.reward), rel_tol=1e-5)
+        assert (terminated, truncated) == (bool(state.terminated), bool(state.truncated))
+        np.testing.assert_allclose(info["torque"], np.asarray(state.torque), rtol=1e-6)
+        assert math.isclose(info["time"], float(state.time), rel_tol=1e-6)
+        if terminated or truncated:
+            episodes += 1
+            obs, info = env.reset()
+            state = next_episode(state)
+    assert episodes == 2
+
+
+def test_info_rotor_speeds_realise_the_torque_with_the_paper_mixing():
+    env = QuadSimGymEnv(nonlinear=False)
+    _, info = env.reset(seed=0)
+    p = env.env.params
+    m, g, b, k, d = (float(p.mass), float(p.gravity), float(p.thrust_coeff), float(p.drag_coeff), float(p.arm))
+    np.testing.assert_allclose(info["rotor_speeds"], np.full(4, math.sqrt(m * g / (4 * b))), rtol=1e-6)
+    _, _, _, _, info = env.step(np.array([0.2, -0.3, 0.5], np.float32))
+    w2 = info["rotor_speeds"].astype(np.float64) ** 2
+    u = [d * b * (w2[3] - w2[1]), d * b * (w2[0] - w2[2]), k * (w2[0] + w2[2] - w2[1] - w2[3])]
+    np.testing.assert_allclose(u, info["torque"], rtol=1e-3)
+    np.testing.assert_allclose(b * w2.sum(), m * g, rtol=1e-5)
+
+
+def test_observation_bounds_are_finite_float32_and_hold_under_full_torque():
+    env = QuadSimGymEnv(nonlinear=True, terminate_on_soft_limit=False)
+    space = env.observation_space
+    assert space.dtype == np.float32 and np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    np.testing.assert_allclose(space.high[[0, 2, 4]], np.pi, rtol=1e-7)
+    obs, _ = env.reset(seed=0)
+    peak = np.abs(obs)
+    for _ in range(env.env.config.episode_steps):
+        obs, _, terminated, truncated, _ = env.step(np.ones(3, np.float32))
+        peak = np.maximum(peak, np.abs(obs))
+        assert space.contains(obs)
+    assert truncated and not terminated
+    rates = peak[[1, 3, 5]]
+    inertia = np.asarray(env.env.params.inertia)
+    u_limit = np.asarray(env.env.params.u_limit)
+    assert rates[0] > 0.5 * u_limit[0] / inertia[0] * 5.0  # the test really drives the rates up
+
+
+def test_vector_env_matches_gymnasium_sync_vector_env_next_step_autoreset():
+    settings = dict(nonlinear=True, stochastic=True, soft_rate_limit=6.0, **SHORT)
+    ours = QuadSimVectorEnv(3, **settings)
+    reference = SyncVectorEnv([lambda: QuadSimGymEnv(**settings)] * 3, autoreset_mode=AutoresetMode.NEXT_STEP)
+    obs_a, _ = ours.reset(seed=5)
+    obs_b, _ = reference.reset(seed=5)
+    np.testing.assert_allclose(obs_a, obs_b, rtol=1e-5, atol=1e-5)
+    rng = np.random.default_rng(1)
+    ended = autoresets = 0
+    for _ in range(30):
+        actions = rng.uniform(-1, 1, (3, 3)).astype(np.float32)
+        actions[0] = 1.0  # env 0 terminates early on the low rate limit
+        was_done = ended_now if _ else np.zeros(3, bool)
+        obs_a, rew_a, term_a, trunc_a, info_a = ours.step(actions)
+        obs_b, rew_b, term_b, trunc_b, _ = reference.step(actions)
+        np.testing.assert_allclose(obs_a, obs_b, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(rew_a, rew_b, rtol=1e-4, atol=1e-6)
+        np.testing.assert_array_equal(term_a, term_b)
+        np.testing.assert_array_equal(trunc_a, trunc_b)
+        assert np.all(rew_a[was_done] == 0) and not np.any((term_a | trunc_a)[was_done])
+        ended_now = term_a | trunc_a
+        ended += int(term_a.sum())
+        autoresets += int(was_done.sum())
+        assert info_a["x"].shape == (3, 6) and info_a["_x"].all()
+    assert ended > 0 and autoresets > 3
+    assert obs_a.dtype == np.float32 and rew_a.dtype == np.float64 and term_a.dtype == np.bool_
+
+
+def test_vector_env_per_env_seeds_and_reset_mask():
+    vec = QuadSimVectorEnv(3, nonlinear=False)
+    obs, _ = vec.reset(seed=[4, None, 9])
+    single = QuadSimGymEnv(nonlinear=False)
+    np.testing.assert_allclose(obs[0], single.reset(seed=4)[0], rtol=1e-6)
+    np.testing.assert_allclose(obs[2], single.reset(seed=9)[0], rtol=1e-6)
+    vec.step(np.zeros((3, 3), np.float32))
+    before = vec.state.step
+    obs2, _ = vec.reset(seed=[0, 1, 4], options={"reset_mask": np.array([False, False, True])})
+    np.testing.assert_array_equal(np.asarray(vec.state.step), [int(before[0]), int(before[1]), 0])
+    np.testing.assert_allclose(obs2[2], obs[0], rtol=1e-6)
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(ValueError, match="integrator"):
+        QuadSimGymEnv(integrator="bogus")
+    with pytest.raises(ValueError, match="render_mode"):
+        QuadSimGymEnv(render_mode="human")
+    with pytest.raises(ValueError, match="num_envs"):
+        QuadSimVectorEnv(0)
+    with pytest.raises(ValueError, match="env or settings"):
+        QuadSimGymEnv(env=make(), t_end=1.0)
+    env = QuadSimGymEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros(4, np.float32))
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"state": 1})
+    vec = QuadSimVectorEnv(2)
+    with pytest.raises(ValueError, match="seed"):
+        vec.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match="reset_mask"):
+        vec.reset(options={"reset_mask": np.array([1, 0])})
