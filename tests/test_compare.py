@@ -1,0 +1,73 @@
+"""The comparison command end to end on a short horizon, and the evaluation helpers it relies on."""
+
+import os
+
+# XLA:CPU's fusion emitters run the nonlinear env's scan body ~10^4 times slower (jax 0.9.2); the backend reads
+# this flag when it first starts.
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+
+import csv
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from quadsim_jax import evaluation, stateless
+from quadsim_jax.env import PAPER_INITIAL_STATE, PAPER_REFERENCE
+from train import compare
+
+
+def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    argv = [
+        "--out", str(out), "--controllers", "PID,LQR", "--t-end", "0.4", "--robust", "3",
+        "--variants", "linear deterministic,nonlinear stochastic", "--timing-repeats", "1",
+        "--checkpoint", str(tmp_path / "missing"),
+    ]
+    assert compare.main("compare", argv) == 0
+    printed = capsys.readouterr().out
+    assert "skipping checkpoint" in printed
+    for name in ("comparison.md", "comparison.csv", "figure2.png", "robust.md", "robust.csv"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "comparison.csv") as f:
+        rows = list(csv.DictReader(f))
+    policies = {r["policy"] for r in rows}
+    variants = {r["variant"] for r in rows}
+    assert policies == {"PID", "LQR"} and variants == {"linear deterministic", "nonlinear stochastic"}
+    with open(out / "robust.csv") as f:
+        robust = [r for r in csv.DictReader(f) if r["metric"] == "total_reward"]
+    assert all(int(r["n"]) == 3 and math.isfinite(float(r["ci95"])) for r in robust)
+    table = (out / "comparison.md").read_text()
+    assert "## linear deterministic" in table and "| rise time (s) |" in table
+
+
+def test_compare_rejects_unknown_controller(tmp_path):
+    with pytest.raises(ValueError, match="--controllers"):
+        compare.main("compare", ["--out", str(tmp_path), "--controllers", "Bogus"])
+
+
+def test_zero_policy_step_test_has_closed_form_reward():
+    """With no torque the state stays at x0: each step costs e0'Q e0 / normaliser, e0 the paper's error."""
+    result = evaluation.evaluate(
+        stateless(lambda obs: jnp.zeros(3)), variants=("linear deterministic",), env_kwargs={"t_end": 0.5}, timing_repeats=1
+    )["linear deterministic"]
+    e0 = np.array(PAPER_REFERENCE) - np.array(PAPER_INITIAL_STATE)
+    q = np.array([200, 1, 200, 1, 200, 1]) / np.array([np.pi, 35, np.pi, 35, np.pi, 35]) ** 2
+    expected = -25 * (e0 @ (q * e0)) / 633.0
+    assert float(result.metrics["total_reward"]) == pytest.approx(expected, rel=1e-5)
+    assert not bool(result.metrics["rose"]) and float(result.metrics["rise_time"]) == pytest.approx(0.5)
+
+
+def test_summarize_matches_student_t_interval():
+    sample = np.array([1.0, 2.0, 4.0, 7.0])
+    mean, half, n = evaluation.summarize({"x": sample})["x"]
+    # t_{0.975, 3} = 3.182446305284263
+    assert (mean, n) == (3.5, 4)
+    assert half == pytest.approx(3.182446305284263 * np.std(sample, ddof=1) / 2.0, rel=1e-9)
+    assert evaluation.summarize({"settled": np.array([True, False])})["settled_fraction"][0] == 0.5
+
+
+def test_bad_variant_raises():
+    with pytest.raises(ValueError, match="variants"):
+        evaluation.paper_envs(("linear",))
