@@ -27,7 +27,7 @@ from quadsim_jax.metrics import METRICS  # noqa: E402
 def build_parser(command: str = "compare") -> argparse.ArgumentParser:
     """The command's options."""
     parser = argparse.ArgumentParser(prog=f"python -m train {command}", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/compare", help="output folder (created if missing)")
+    parser.add_argument("--out", default="runs/compare", help="output folder (created if missing)")
     parser.add_argument(
         "--controllers",
         default=",".join(CONTROLLERS),
