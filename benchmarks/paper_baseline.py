@@ -1,0 +1,83 @@
+"""The paper's approach as the peer: one numpy env stepped at 50 Hz by scipy's `solve_ivp` (RK45, max_step 1/250)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, make_params
+from benchmarks.throughput import KD, KP
+
+
+class PaperStyleEnv:
+    """QuadSim as the paper-era code ran it: float64 numpy state, one `solve_ivp` call per env step."""
+
+    def __init__(self, nonlinear: bool = True, seed: int = 0):
+        config, params = EnvConfig(nonlinear=nonlinear), make_params()
+        self.nonlinear = nonlinear
+        self.dt, self.max_step = config.dt, 1.0 / config.sim_freq
+        self.steps_per_episode = config.episode_steps
+        self.inertia = np.asarray(params.inertia, np.float64)
+        self.u_max = np.asarray(params.u_limit, np.float64)
+        self.q = np.diag(np.asarray(params.q_matrix_diag, np.float64))
+        self.r = np.diag(np.asarray(params.r_matrix_diag, np.float64))
+        self.normaliser = float(params.cost_normaliser)
+        self.soft = np.asarray(params.soft_rate_limit, np.float64)
+        self.x0 = np.asarray(params.initial_state, np.float64)
+        self.rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self) -> np.ndarray:
+        """Initial state and a reference drawn uniformly on the three angles."""
+        self.x, self.t = self.x0.copy(), 0
+        self.reference = np.zeros(6)
+        self.reference[list(ANGLE_INDEX)] = self.rng.uniform(-np.pi, np.pi, 3)
+        return self._wrap(self.reference - self.x)
+
+    def xdot(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The paper's Euler equations (or the linear model) in numpy."""
+        ixx, iyy, izz = self.inertia
+        p, q, r = x[1], x[3], x[5]
+        if self.nonlinear:
+            acc = (((iyy - izz) * q * r + u[0]) / ixx, ((izz - ixx) * p * r + u[1]) / iyy, ((ixx - iyy) * p * q + u[2]) / izz)
+        else:
+            acc = tuple(u / self.inertia)
+        return np.array([p, acc[0], q, acc[1], r, acc[2]])
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
+        """One 50 Hz step: obs, reward, terminated, truncated."""
+        u = np.clip(action, -1.0, 1.0) * self.u_max
+        sol = solve_ivp(self.xdot, (0.0, self.dt), self.x, method="RK45", max_step=self.max_step, args=(u,))
+        self.x = self._wrap(sol.y[:, -1])
+        self.t += 1
+        e = self._wrap(self.reference - self.x)
+        reward = -float(e @ self.q @ e + u @ self.r @ u) / self.normaliser
+        terminated = bool(np.any(np.abs(self.x[list(RATE_INDEX)]) > self.soft))
+        return e, reward, terminated, self.t >= self.steps_per_episode
+
+    @staticmethod
+    def _wrap(v: np.ndarray) -> np.ndarray:
+        v = np.array(v, dtype=np.float64)
+        v[list(ANGLE_INDEX)] = np.mod(v[list(ANGLE_INDEX)] + np.pi, 2 * np.pi) - np.pi
+        return v
+
+
+def pd_action(obs: np.ndarray) -> np.ndarray:
+    """The benchmarks' PD policy (`throughput.pd_policy`) in numpy."""
+    return np.clip(KP * obs[list(ANGLE_INDEX)] + KD * obs[list(RATE_INDEX)], -1.0, 1.0)
+
+
+def measure(num_steps: int = 500, nonlinear: bool = True) -> dict[str, Any]:
+    """Env steps per second of the paper-style env under the PD policy, resetting at episode ends."""
+    env = PaperStyleEnv(nonlinear=nonlinear)
+    obs = env.reset()
+    start = time.perf_counter()
+    for _ in range(num_steps):
+        obs, _, terminated, truncated = env.step(pd_action(obs))
+        if terminated or truncated:
+            obs = env.reset()
+    seconds = time.perf_counter() - start
+    return {"nonlinear": nonlinear, "num_steps": num_steps, "seconds": seconds, "steps_per_s": num_steps / seconds}
