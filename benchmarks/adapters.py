@@ -1,4 +1,4 @@
-"""Steps per second of the Gymnasium single env, the Gymnasium vector env and the SB3 VecEnv, random actions."""
+"""Steps per second of the Gymnasium env, the Gymnasium vector env and the SB3 VecEnv under random actions."""
 
 from __future__ import annotations
 
@@ -14,16 +14,17 @@ from quadsim_jax.gym_env import QuadSimGymEnv, QuadSimVectorEnv
 WARMUP_CALLS = EnvConfig().episode_steps + 2  # compiles the step and the reset after an episode ends
 
 
-def _rate(step, actions, seconds: float) -> tuple[float, int]:
+def _rate(step, actions, seconds: float) -> tuple[float, float, int]:
+    """Calls per wall second and per CPU second of this process (robust to a shared CPU), and calls."""
     for i in range(WARMUP_CALLS):
         step(actions[i % len(actions)])
-    calls, start = 0, time.perf_counter()
+    calls, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while True:
         step(actions[calls % len(actions)])
         calls += 1
         elapsed = time.perf_counter() - start
         if elapsed >= seconds:
-            return calls / elapsed, calls
+            return calls / elapsed, calls / (time.process_time() - cpu_start), calls
 
 
 def _single(settings: dict[str, Any], seconds: float, rng: np.random.Generator) -> dict[str, float]:
@@ -36,16 +37,21 @@ def _single(settings: dict[str, Any], seconds: float, rng: np.random.Generator) 
             env.reset()
 
     actions = rng.uniform(-1, 1, (1000, 3)).astype(np.float32)
-    steps_per_s, calls = _rate(step, actions, seconds)
-    return {"steps_per_s": steps_per_s, "steps": calls}
+    steps_per_s, per_cpu_s, calls = _rate(step, actions, seconds)
+    return {"steps_per_s": steps_per_s, "steps_per_cpu_s": per_cpu_s, "steps": calls}
 
 
 def _vector(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
     env = QuadSimVectorEnv(num_envs, **settings)
     env.reset(seed=0)
     actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
-    calls_per_s, calls = _rate(env.step, actions, seconds)
-    return {"env_steps_per_s": calls_per_s * num_envs, "calls": calls, "num_envs": num_envs}
+    calls_per_s, per_cpu_s, calls = _rate(env.step, actions, seconds)
+    return {
+        "env_steps_per_s": calls_per_s * num_envs,
+        "env_steps_per_cpu_s": per_cpu_s * num_envs,
+        "calls": calls,
+        "num_envs": num_envs,
+    }
 
 
 def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
@@ -55,16 +61,25 @@ def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
     env.seed(0)
     env.reset()
     actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
-    calls_per_s, calls = _rate(env.step, actions, seconds)
-    return {"env_steps_per_s": calls_per_s * num_envs, "calls": calls, "num_envs": num_envs}
+    calls_per_s, per_cpu_s, calls = _rate(env.step, actions, seconds)
+    return {
+        "env_steps_per_s": calls_per_s * num_envs,
+        "env_steps_per_cpu_s": per_cpu_s * num_envs,
+        "calls": calls,
+        "num_envs": num_envs,
+    }
 
 
 def benchmark_adapters(
-    num_envs: int = 1024, seconds: float = 2.0, nonlinear: bool = True, stochastic: bool = False, seed: int = 0
+    num_envs: int = 1024,
+    seconds: float = 2.0,
+    nonlinear: bool = True,
+    stochastic: bool = False,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Times each adapter under uniform random actions for about `seconds` each (after a warm-up).
 
-    Returns {"single": {...}, "vector": {...}, "sb3": {...} (absent without stable_baselines3), "setup": {...}}.
+    Returns {"setup", "single", "vector", "sb3"} dicts; "sb3" is absent without stable_baselines3.
     """
     settings = {"nonlinear": nonlinear, "stochastic": stochastic}
     rng = np.random.default_rng(seed)
@@ -74,7 +89,7 @@ def benchmark_adapters(
             "num_envs": num_envs,
             "seconds": seconds,
             "backend": jax.default_backend(),
-            "cpu_async_dispatch": bool(jax.config.jax_cpu_enable_async_dispatch),
+            "cpu_async_dispatch": bool(jax.config.values["jax_cpu_enable_async_dispatch"]),
         },
         "single": _single(settings, seconds, rng),
         "vector": _vector(settings, num_envs, seconds, rng),

@@ -1,4 +1,4 @@
-"""Gymnasium adapters over the jitted core: a single `gymnasium.Env` and a batched `gymnasium.vector.VectorEnv`.
+"""Gymnasium adapters over the jitted core: a `gymnasium.Env` and a batched `gymnasium.vector.VectorEnv`.
 
 Both keep the environment state on the device as one packed `uint32` buffer and bring back, per call, a
 single small float array holding the observation, reward, flags and the info quantities: one jit dispatch
@@ -87,7 +87,8 @@ class StateCodec:
         leaves, self.treedef = jax.tree.flatten(example)
         self.shapes = tuple(tuple(leaf.shape) for leaf in leaves)
         self.dtypes = tuple(jnp.dtype(leaf.dtype) for leaf in leaves)
-        words = [int(np.prod(s, dtype=int)) * max(1, d.itemsize // 4) for s, d in zip(self.shapes, self.dtypes)]
+        words = [int(np.prod(s, dtype=int)) * max(1, d.itemsize // 4)
+                 for s, d in zip(self.shapes, self.dtypes)]
         self.offsets = tuple(int(o) for o in np.cumsum([0] + words))
 
     @property
@@ -115,7 +116,8 @@ def _to_words(leaf: jax.Array) -> jax.Array:
     if leaf.dtype == jnp.bool_:
         return leaf.astype(jnp.uint32)
     if leaf.dtype.itemsize < 4:
-        return jax.lax.bitcast_convert_type(leaf, jnp.dtype(f"uint{8 * leaf.dtype.itemsize}")).astype(jnp.uint32)
+        narrow = jnp.dtype(f"uint{8 * leaf.dtype.itemsize}")
+        return jax.lax.bitcast_convert_type(leaf, narrow).astype(jnp.uint32)
     return jax.lax.bitcast_convert_type(leaf, jnp.uint32)
 
 
@@ -138,7 +140,9 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
     """
     cfg, params = env.config, env.params
     r_i, r_m = cfg.inertia_randomization, cfg.motor_randomization
-    strongest = params.replace(thrust_coeff=params.thrust_coeff * (1 + r_m), drag_coeff=params.drag_coeff * (1 + r_m))
+    strongest = params.replace(
+        thrust_coeff=params.thrust_coeff * (1 + r_m), drag_coeff=params.drag_coeff * (1 + r_m)
+    )
     inertia = np.asarray(params.inertia, np.float64)
     i_low, i_high = inertia * (1 - r_i), inertia * (1 + r_i)
     rates = np.array(RATE_INDEX)
@@ -146,7 +150,8 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
     growth = np.linalg.norm(np.asarray(strongest.u_limit, np.float64))
     measure = np.zeros(3)
     if cfg.stochastic:
-        process = np.abs(np.asarray(params.process_noise_mean)) + NOISE_SIGMAS * np.sqrt(params.process_noise_var)
+        process = np.abs(np.asarray(params.process_noise_mean))
+        process = process + NOISE_SIGMAS * np.sqrt(params.process_noise_var)
         growth += np.linalg.norm(i_high * process[rates])
         measure = np.abs(np.asarray(params.measurement_noise_mean)) + NOISE_SIGMAS * np.sqrt(
             params.measurement_noise_var
@@ -366,7 +371,9 @@ class QuadSimVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs):
+    def __init__(
+        self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any
+    ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
         check_render_mode(render_mode)
@@ -380,7 +387,7 @@ class QuadSimVectorEnv(VectorEnv):
         self._words: jax.Array | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        """Fresh episodes; `seed` an int (env i gets seed + i) or one seed per env; `reset_mask` in options."""
+        """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env; `reset_mask` in options."""
         options = check_options(options, ("reset_mask",))
         seeds = self._seeds(seed)
         mask = options.get("reset_mask")

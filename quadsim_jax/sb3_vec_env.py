@@ -40,7 +40,9 @@ class QuadSimVecEnv(VecEnv):
     (any `EnvConfig` or `EnvParams` field) or from a core `env`.
     """
 
-    def __init__(self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs):
+    def __init__(
+        self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any
+    ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
         check_render_mode(render_mode)
@@ -117,21 +119,26 @@ class QuadSimVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Sets a shared setting; all envs share it, so `indices` must cover every env."""
         if attr_name not in self._shared or attr_name in ("config", "params"):
-            raise AttributeError(f"only render_mode, observation_space, action_space can be set; got {attr_name!r}")
+            allowed = "render_mode, observation_space, action_space"
+            raise AttributeError(f"only {allowed} can be set; got {attr_name!r}")
         if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
             raise ValueError(f"{attr_name} is shared by every env, so indices must cover all {self.num_envs}")
         self._shared[attr_name] = value
 
-    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
+    ) -> list[Any]:
         """Calls `get_wrapper_attr` or `has_wrapper_attr` per env (there are no sub-env objects)."""
         indices = list(self._get_indices(indices))
         if method_name == "get_wrapper_attr":
             return self.get_attr(*method_args, indices=indices, **method_kwargs)
         if method_name == "has_wrapper_attr":
             return [self.has_attr(*method_args, **method_kwargs) for _ in indices]
-        raise AttributeError(f"env_method supports get_wrapper_attr and has_wrapper_attr; got {method_name!r}")
+        raise AttributeError(f"env_method supports get_wrapper_attr, has_wrapper_attr; got {method_name!r}")
 
-    def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+    def env_is_wrapped(
+        self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
         """False for every env: the envs are batched in one jitted function, not wrapped objects."""
         return [False for _ in self._get_indices(indices)]
 

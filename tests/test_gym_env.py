@@ -17,7 +17,9 @@ register_envs()
 SHORT = {"t_end": 0.2}  # 10 steps per episode
 
 
-@pytest.mark.parametrize("env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"]
+)
 def test_gymnasium_check_env_passes_without_warnings(env_id):
     env = gymnasium.make(env_id, disable_env_checker=True).unwrapped
     with warnings.catch_warnings():
@@ -30,7 +32,8 @@ def test_registered_ids_build_their_variant_and_pass_keywords_through():
     for env_id, settings in VARIANTS.items():
         env = gymnasium.make(env_id, t_end=1.0, inertia=(0.01, 0.02, 0.03)).unwrapped
         assert isinstance(env, QuadSimGymEnv)
-        assert (env.env.config.nonlinear, env.env.config.stochastic) == (settings["nonlinear"], settings["stochastic"])
+        config = env.env.config
+        assert (config.nonlinear, config.stochastic) == (settings["nonlinear"], settings["stochastic"])
         assert env.env.config.episode_steps == 50
         np.testing.assert_allclose(np.asarray(env.env.params.inertia), [0.01, 0.02, 0.03], rtol=1e-6)
     vec = gymnasium.make_vec("quadsim_jax/LinearStochastic-v0", num_envs=3, t_end=1.0)
@@ -69,7 +72,7 @@ def test_info_rotor_speeds_realise_the_torque_with_the_paper_mixing():
     env = QuadSimGymEnv(nonlinear=False)
     _, info = env.reset(seed=0)
     p = env.env.params
-    m, g, b, k, d = (float(p.mass), float(p.gravity), float(p.thrust_coeff), float(p.drag_coeff), float(p.arm))
+    m, g, b, k, d = (float(v) for v in (p.mass, p.gravity, p.thrust_coeff, p.drag_coeff, p.arm))
     np.testing.assert_allclose(info["rotor_speeds"], np.full(4, math.sqrt(m * g / (4 * b))), rtol=1e-6)
     _, _, _, _, info = env.step(np.array([0.2, -0.3, 0.5], np.float32))
     w2 = info["rotor_speeds"].astype(np.float64) ** 2

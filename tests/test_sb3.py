@@ -1,4 +1,4 @@
-"""SB3 adapter: SB3's checker, agreement with SB3's DummyVecEnv, the VecEnv interface, a short PPO run, the CLI."""
+"""SB3 adapter: SB3's checker, agreement with DummyVecEnv, the VecEnv interface, a short PPO run, the CLI."""
 
 import os
 import warnings

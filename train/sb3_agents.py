@@ -29,7 +29,7 @@ PAPER_TIMESTEPS = 2_000_000
 
 
 def sb3_policy(model: Any) -> Policy:
-    """An SB3 model's deterministic `predict` as a `Policy`, callable under jit and vmap via `jax.pure_callback`."""
+    """An SB3 model's deterministic `predict` as a `Policy`, jittable and vmappable (`jax.pure_callback`)."""
 
     def act(obs: np.ndarray) -> np.ndarray:
         action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
@@ -45,21 +45,22 @@ def sb3_policy(model: Any) -> Policy:
 def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
     """The command's options."""
     parser = argparse.ArgumentParser(prog=f"python -m train {command}", description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", default=",".join(ALGORITHMS), help=f"comma-separated among {','.join(ALGORITHMS)}")
-    parser.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="env steps per agent (paper: 2 M)")
+    parser.add_argument("--algos", default=",".join(ALGORITHMS), help="comma-separated agents (default all)")
+    parser.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="env steps per agent")
     parser.add_argument("--num-envs", type=int, default=1, help="envs in the training VecEnv")
-    parser.add_argument("--nonlinear", action=argparse.BooleanOptionalAction, default=False, help="training model")
-    parser.add_argument("--stochastic", action=argparse.BooleanOptionalAction, default=False, help="training noise")
+    flag = argparse.BooleanOptionalAction
+    parser.add_argument("--nonlinear", action=flag, default=False, help="train on the nonlinear model")
+    parser.add_argument("--stochastic", action=flag, default=False, help="train with noise")
     parser.add_argument("--seed", type=int, default=0, help="seed of training and evaluation")
     parser.add_argument("--out", default="results/sb3", help="output folder (created if missing)")
     parser.add_argument("--eval-only", action="store_true", help="load <out>/<algo>.zip instead of training")
     parser.add_argument(
-        "--variants", default=",".join(evaluation.VARIANTS), help="comma-separated variants of the paper's test"
+        "--variants", default=",".join(evaluation.VARIANTS), help="comma-separated variants of the paper test"
     )
-    parser.add_argument("--robust", type=int, default=0, metavar="N", help="also run N random episodes per variant")
+    parser.add_argument("--robust", type=int, default=0, metavar="N", help="N random episodes per variant")
     parser.add_argument("--timing-repeats", type=int, default=3, help="timed calls per episode (median)")
     parser.add_argument("--device", default="cpu", help="torch device for the agents")
-    parser.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads (small MLPs gain little)")
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads (small MLPs)")
     return parser
 
 
@@ -96,7 +97,8 @@ def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any
 
     venv = VecMonitor(QuadSimVecEnv(args.num_envs, nonlinear=args.nonlinear, stochastic=args.stochastic))
     venv.seed(args.seed)
-    model = getattr(stable_baselines3, ALGORITHMS[algo])("MlpPolicy", venv, seed=args.seed, device=args.device)
+    algorithm = getattr(stable_baselines3, ALGORITHMS[algo])
+    model = algorithm("MlpPolicy", venv, seed=args.seed, device=args.device)
     start = time.perf_counter()
     model.learn(total_timesteps=args.timesteps)
     seconds = time.perf_counter() - start
@@ -132,7 +134,8 @@ def main(command: str = "sb3", argv: list[str] | None = None) -> int:
         else:
             model, training[algo] = train_agent(algo, args)
             model.save(path)
-            print(f"{algo}: trained {training[algo]['timesteps']} steps in {training[algo]['train_seconds']:.1f} s")
+            done = training[algo]
+            print(f"{algo}: trained {done['timesteps']} steps in {done['train_seconds']:.1f} s")
         name = ALGORITHMS[algo]
         policy = sb3_policy(model)
         results[name] = evaluation.evaluate(policy, key, variants, timing_repeats=args.timing_repeats)
