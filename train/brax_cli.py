@@ -315,6 +315,8 @@ def run(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any]:
     seeds = [config["seed"] + i for i in range(config["seeds"])]
     print(f"{algo.upper()} on QuadSim: {hyper['num_timesteps']:,d} env steps x {len(seeds)} seed(s), "
           f"{config['devices']} device(s), results in {out}", flush=True)
+    print(f"eval reward: total reward of the deterministic policy on the paper's test over its first "
+          f"{env.core.config.t_end - env.core.config.t_start:g} s (the training episode length)", flush=True)
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
     if algo == "ppo" and len(seeds) > 1:
         progress = Progress(algo, f"{seeds[0]}..{seeds[-1]}", hyper["num_timesteps"])
