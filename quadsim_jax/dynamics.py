@@ -15,8 +15,12 @@ from quadsim_jax.config import ANGLE_INDEX, EnvParams
 Components = tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]
 
 
-def nonlinear_components(x: Components, u: jax.Array, params: EnvParams) -> Components:
-    """xdot of the rigid body (Euler's equations, rates taken as body rates), state as six scalars."""
+def nonlinear_components(x: Components, u: Components, params: EnvParams) -> Components:
+    """xdot of the rigid body (Euler's equations, rates taken as body rates), state as six scalars.
+
+    Each rate divides by its inertia: besides following the equations as written, the divisions are where
+    XLA's CPU fusion stops, so every Runge-Kutta stage is materialised once instead of being recomputed.
+    """
     ixx, iyy, izz = params.inertia[0], params.inertia[1], params.inertia[2]
     _, p, _, q, _, r = x
     return (
@@ -29,7 +33,7 @@ def nonlinear_components(x: Components, u: jax.Array, params: EnvParams) -> Comp
     )
 
 
-def linear_components(x: Components, u: jax.Array, params: EnvParams) -> Components:
+def linear_components(x: Components, u: Components, params: EnvParams) -> Components:
     """xdot = A x + B u (three decoupled double integrators linearised at hover), state as six scalars."""
     _, p, _, q, _, r = x
     return (p, u[0] / params.inertia[0], q, u[1] / params.inertia[1], r, u[2] / params.inertia[2])
@@ -112,10 +116,16 @@ def saturate_at_motors(u: jax.Array, params: EnvParams) -> jax.Array:
     return torques_from_rotor_speeds_squared(w2, params)
 
 
+def wrap_angle(angle: jax.Array) -> jax.Array:
+    """Wraps angles to [-pi, pi) with a floor (vectorises, unlike the fmod behind jnp.mod)."""
+    shifted = angle + np.pi
+    return shifted - (2.0 * np.pi) * jnp.floor(shifted * (0.5 / np.pi)) - np.pi
+
+
 def wrap_angles(x: jax.Array) -> jax.Array:
     """Wraps the angle entries (0, 2, 4) of a (..., 6) state or error to [-pi, pi)."""
     is_angle = np.isin(np.arange(6), ANGLE_INDEX)
-    return jnp.where(is_angle, jnp.mod(x + jnp.pi, 2.0 * jnp.pi) - jnp.pi, x)
+    return jnp.where(is_angle, wrap_angle(x), x)
 
 
 def rotational_energy(x: jax.Array, params: EnvParams) -> jax.Array:
