@@ -1,0 +1,94 @@
+"""The benchmarks run end to end (`--quick`), and their hand counts and peer env agree with independent sums."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import quadsim_jax
+from benchmarks import gpu_sweep, paper_baseline, roofline
+from quadsim_jax.config import EnvConfig
+
+
+@pytest.mark.slow
+def test_quick_run_writes_results_and_plot(tmp_path):
+    subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(tmp_path)], check=True, timeout=900)
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert (tmp_path / "throughput.png").stat().st_size > 0
+    rows = results["throughput"]["rows"]
+    assert {r["variant"] for r in rows} == {"nonlinear_deterministic", "nonlinear_stochastic", "linear_deterministic", "linear_stochastic"}
+    assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
+    assert results["paper_baseline"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
+    assert [r["devices"] for r in results["sharding"]["rows"]] == [1, 2]
+
+
+def test_state_bytes_per_env_match_the_fields():
+    env = quadsim_jax.make()
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+    from benchmarks.throughput import state_bytes
+
+    # x, x_measured, obs, reference, final_obs (6 each), torque (3), time, reward as float32; step int32;
+    # two bools; a uint32 key pair; no delayed actions.
+    shared = 4 * (5 * 6 + 3 + 2) + 4 + 2 + 8
+    assert state_bytes(states.replace(params=env.params), 4) == pytest.approx(shared + sum(p.nbytes for p in jax.tree.leaves(env.params)) / 4)
+    # Batched, EnvParams adds inertia 3, six scalars, soft limits 3, input cap 3, tau 1, four noise
+    # moments 6 each, q 6, r 3, initial state 6 and reference 6 floats per env.
+    assert state_bytes(states, 4) == shared + 4 * (3 + 6 + 3 + 3 + 1 + 6 * 4 + 6 + 3 + 6 + 6)
+
+
+def test_dopri5_flop_count_by_hand():
+    # Per substep: the rate components of the six stage values need 0+1+2+3+4+5 = 15 multiply-adds each
+    # (3 rates, 2 flops) = 90; the final combination 5 nonzero weights x 6 components x 2 = 60; the field
+    # 6 stages x 3 rates x 4 = 72; the actuator update 9. Five substeps at 250 / 50 Hz.
+    flops = roofline.flops_per_env_step(EnvConfig())
+    assert flops["integrator_per_substep"] == 90 + 60 + 72 + 9
+    assert flops["integrator"] == 5 * 231
+    linear = roofline.flops_per_env_step(EnvConfig(nonlinear=False))
+    assert linear["integrator_per_substep"] == 90 + 60 + 6 * 3 + 9
+
+
+def test_paper_style_peer_tracks_the_jax_env_in_float64():
+    with jax.enable_x64(True):
+        env = quadsim_jax.make(nonlinear=True, reference=(1.0, 0.0, -0.5, 0.0, 2.0, 0.0))
+        state = env.reset(jax.random.PRNGKey(0))
+        peer = paper_baseline.PaperStyleEnv(nonlinear=True)
+        peer.reference = np.asarray(state.reference)
+        obs = peer._wrap(peer.reference - peer.x)
+        for _ in range(25):
+            action = paper_baseline.pd_action(obs)
+            obs, reward, _, _ = peer.step(action)
+            state = env.step(state, action)
+        # scipy's RK45 runs at its default rtol 1e-3 (as the paper did) inside max_step 1/250.
+        np.testing.assert_allclose(np.asarray(state.x), peer.x, atol=2e-3)
+        assert float(state.reward) == pytest.approx(reward, rel=1e-2)
+
+
+@pytest.mark.slow
+def test_gpu_sweep_refuses_without_gpu_and_runs_when_allowed(tmp_path):
+    if jax.default_backend() == "gpu":
+        pytest.skip("a GPU is present")
+    with pytest.raises(SystemExit, match="no GPU"):
+        gpu_sweep.main(["--out", str(tmp_path)])
+    gpu_sweep.main(["--quick", "--allow-cpu", "--out", str(tmp_path)])
+    results = json.loads((tmp_path / "gpu_results.json").read_text())
+    assert results["device_kind"] == jax.devices()[0].device_kind and results["rows"]
+
+
+@pytest.mark.parametrize("nonlinear, stochastic", [(True, False), (True, True), (False, True)])
+def test_single_env_rows_layout_follows_the_paper_peer_like_the_default(nonlinear, stochastic):
+    from benchmarks.throughput import pd_policy
+
+    env = quadsim_jax.make(nonlinear=nonlinear, stochastic=stochastic)
+
+    def run(e):
+        body = lambda s, _: (e.step(s, pd_policy(s.obs)),) * 2  # noqa: E731
+        return jax.jit(lambda k: jax.lax.scan(body, e.reset(k), None, length=50)[1])(jax.random.PRNGKey(3))
+
+    default, rows = run(env), run(env.replace(layout="rows"))
+    np.testing.assert_allclose(np.asarray(rows.x), np.asarray(default.x), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(rows.reward), np.asarray(default.reward), atol=1e-5)
+    with pytest.raises(ValueError, match="layout must be one of"):
+        env.replace(layout="columns")
