@@ -50,9 +50,13 @@ def measure(batch: int, num_steps: int, variant: str = "nonlinear_deterministic"
 
 
 def run_subprocess(devices: int, batch: int, num_steps: int, timeout: float = 300.0) -> dict[str, Any]:
-    """`measure` in a fresh process that sees `devices` forced host (CPU) devices."""
+    """`measure` in a fresh process that sees `devices` forced host (CPU) devices, one thread per kernel.
+
+    Single-threaded kernels on one device per core beat XLA's intra-op threading here (see RESULTS.md).
+    """
     env = dict(os.environ)
-    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}".strip()
+    flags = f"--xla_force_host_platform_device_count={devices} --xla_cpu_multi_thread_eigen=false"
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flags}".strip()
     env["JAX_PLATFORMS"] = "cpu"
     cmd = [sys.executable, "-m", "benchmarks.sharding", "--devices", str(devices), "--batch", str(batch), "--steps", str(num_steps)]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, check=True)
