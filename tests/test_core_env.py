@@ -235,7 +235,8 @@ def test_state_stays_finite_under_extreme_and_non_finite_actions(values):
     state = _STEP(_START, jnp.asarray(action))
     assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree.leaves(state) if jnp.issubdtype(leaf.dtype, jnp.floating))
     expected = np.where(np.isfinite(action), np.clip(action, -1, 1), 0.0) * np.asarray(PARAMS.u_limit)
-    np.testing.assert_allclose(np.asarray(state.torque), expected.astype(np.float32), rtol=1e-5)
+    # XLA:CPU flushes subnormal float32 results to zero, hence the tiny absolute tolerance.
+    np.testing.assert_allclose(np.asarray(state.torque), expected.astype(np.float32), rtol=1e-5, atol=1e-37)
 
 
 _ENV = quadsim_jax.make(stochastic=True)
