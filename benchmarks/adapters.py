@@ -44,14 +44,7 @@ def _single(settings: dict[str, Any], seconds: float, rng: np.random.Generator) 
 def _vector(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
     env = QuadSimVectorEnv(num_envs, **settings)
     env.reset(seed=0)
-    actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
-    calls_per_s, per_cpu_s, calls = _rate(env.step, actions, seconds)
-    return {
-        "env_steps_per_s": calls_per_s * num_envs,
-        "env_steps_per_cpu_s": per_cpu_s * num_envs,
-        "calls": calls,
-        "num_envs": num_envs,
-    }
+    return _batched_rate(env.step, num_envs, seconds, rng)
 
 
 def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
@@ -60,8 +53,12 @@ def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
     env = QuadSimVecEnv(num_envs, **settings)
     env.seed(0)
     env.reset()
+    return _batched_rate(env.step, num_envs, seconds, rng)
+
+
+def _batched_rate(step, num_envs: int, seconds: float, rng) -> dict[str, float]:
     actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
-    calls_per_s, per_cpu_s, calls = _rate(env.step, actions, seconds)
+    calls_per_s, per_cpu_s, calls = _rate(step, actions, seconds)
     return {
         "env_steps_per_s": calls_per_s * num_envs,
         "env_steps_per_cpu_s": per_cpu_s * num_envs,

@@ -273,6 +273,12 @@ def make_core(env: QuadSimEnv | None, kwargs: dict[str, Any]) -> QuadSimEnv:
     return env
 
 
+def check_num_envs(num_envs: Any) -> None:
+    """Raises ValueError unless `num_envs` is a positive whole number."""
+    if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
+
+
 def check_render_mode(render_mode: str | None) -> None:
     """Raises ValueError unless `render_mode` is None."""
     if render_mode is not None:
@@ -374,8 +380,7 @@ class QuadSimVectorEnv(VectorEnv):
     def __init__(
         self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any
     ):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
+        check_num_envs(num_envs)
         check_render_mode(render_mode)
         self.env = make_core(env, kwargs)
         self.num_envs = int(num_envs)

@@ -22,6 +22,7 @@ from quadsim_jax.gym_env import (
     STEP_FIELDS,
     BatchedCore,
     check_options,
+    check_num_envs,
     check_render_mode,
     draw_seeds,
     make_core,
@@ -43,8 +44,7 @@ class QuadSimVecEnv(VecEnv):
     def __init__(
         self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any
     ):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
+        check_num_envs(num_envs)
         check_render_mode(render_mode)
         self.env = make_core(env, kwargs)
         observation_space, action_space = make_spaces(self.env)
