@@ -79,15 +79,11 @@ def measure(
     autoreset: bool = False,
     min_total: float = 0.3,
 ) -> dict[str, Any]:
-    """One row: env steps/s of `variant` at `batch` envs, compile seconds, state bytes per env.
-
-    A batch of 1 is one env without vmap, in the "rows" layout (its fast path); larger batches are vmapped
-    in the default "components" layout.
-    """
+    """One row: env steps/s of `variant` at `batch` envs (a batch of 1 is one env, no vmap), compile
+    seconds, state bytes per env."""
     env = quadsim_jax.make(**VARIANTS[variant])
     num_steps = steps_for(batch, target_env_steps, max_steps)
     if batch == 1:
-        env = env.replace(layout="rows")
         states = env.reset(jax.random.PRNGKey(0))
         fn = single_rollout_fn(env, num_steps, autoreset)
     else:
@@ -99,7 +95,6 @@ def measure(
     return {
         "variant": variant,
         "batch": batch,
-        "layout": env.layout,
         "autoreset": autoreset,
         "shared_params": shared_params,
         "num_steps": num_steps,

@@ -12,51 +12,52 @@ import numpy as np
 from quadsim_jax.config import ANGLE_INDEX, EnvParams
 
 
-Components = tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]
+Attitude = tuple[jax.Array, jax.Array]  # (angles (..., 3) [phi, theta, psi], rates (..., 3) [phidot, thetadot, psidot])
 
 
-def nonlinear_components(x: Components, u: Components, params: EnvParams) -> Components:
-    """xdot of the rigid body (Euler's equations, rates taken as body rates), state as six scalars.
-
-    Each rate divides by its inertia: besides following the equations as written, the divisions are where
-    XLA's CPU fusion stops, so every Runge-Kutta stage is materialised once instead of being recomputed.
-    """
-    ixx, iyy, izz = params.inertia[0], params.inertia[1], params.inertia[2]
-    _, p, _, q, _, r = x
-    return (
-        p,
-        ((iyy - izz) * q * r + u[0]) / ixx,
-        q,
-        ((izz - ixx) * p * r + u[1]) / iyy,
-        r,
-        ((ixx - iyy) * p * q + u[2]) / izz,
-    )
+def angular_acceleration(rates: jax.Array, torque: jax.Array, params: EnvParams, nonlinear: bool = True) -> jax.Array:
+    """(3,) rate derivatives: Euler's equations (rates taken as body rates), or `u / I` linearised at hover."""
+    inertia = params.inertia
+    if not nonlinear:
+        return torque / inertia
+    # (I_yy - I_zz) q r, (I_zz - I_xx) p r, (I_xx - I_yy) p q: cyclic differences times cyclic products.
+    gyroscopic = (_cycle(inertia, 1) - _cycle(inertia, 2)) * _cycle(rates, 1) * _cycle(rates, 2)
+    return (gyroscopic + torque) / inertia
 
 
-def linear_components(x: Components, u: Components, params: EnvParams) -> Components:
-    """xdot = A x + B u (three decoupled double integrators linearised at hover), state as six scalars."""
-    _, p, _, q, _, r = x
-    return (p, u[0] / params.inertia[0], q, u[1] / params.inertia[1], r, u[2] / params.inertia[2])
+def attitude_field(nonlinear: bool):
+    """The model's vector field `f((angles, rates), u, params) -> (angle rates, rate derivatives)`."""
+
+    def field(z: Attitude, u: jax.Array, params: EnvParams) -> Attitude:
+        _, rates = z
+        return rates, angular_acceleration(rates, u, params, nonlinear)
+
+    return field
 
 
-def vector_field(nonlinear: bool):
-    """The model's vector field `f(x, u, params)` on six scalar components."""
-    return nonlinear_components if nonlinear else linear_components
+def split(x: jax.Array) -> Attitude:
+    """Splits a (..., 6) state into (angles, rates), each (..., 3)."""
+    return x[..., 0::2], x[..., 1::2]
+
+
+def join(z: Attitude) -> jax.Array:
+    """Interleaves (angles, rates) back into a (..., 6) state [phi, phidot, theta, thetadot, psi, psidot]."""
+    angles, rates = z
+    return jnp.stack([angles, rates], axis=-1).reshape(*angles.shape[:-1], 6)
 
 
 def nonlinear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
     """(6,) xdot of the nonlinear model for a (6,) state."""
-    return jnp.stack(nonlinear_components(components(x), u, params))
+    return join(attitude_field(True)(split(x), u, params))
 
 
 def linear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
     """(6,) xdot of the linear model for a (6,) state."""
-    return jnp.stack(linear_components(components(x), u, params))
+    return join(attitude_field(False)(split(x), u, params))
 
 
-def components(x: jax.Array) -> Components:
-    """Splits a (6,) state into its six scalar components."""
-    return tuple(x[i] for i in range(6))
+def _cycle(v: jax.Array, shift: int) -> jax.Array:
+    return jnp.stack([v[..., (i + shift) % 3] for i in range(3)], axis=-1)
 
 
 def state_space(params: EnvParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

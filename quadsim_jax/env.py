@@ -10,15 +10,11 @@ import numpy as np
 from flax import struct
 
 from quadsim_jax import dynamics
-from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, EnvParams, make_params
+from quadsim_jax.config import ANGLE_INDEX, EnvConfig, EnvParams, make_params
 from quadsim_jax.integrators import TABLEAUX, rk_step
 
 OBS_SIZE = 6
 ACTION_SIZE = 3
-# How the integrator holds the state inside a step; both compute the same arithmetic. "components": six
-# scalars, one XLA kernel per stage and rate, fastest vmapped over many envs. "rows": an angle and a rate
-# 3-vector, a third of the kernels, fastest for one env (kernel launches bound it there).
-LAYOUTS = ("components", "rows")
 
 
 @struct.dataclass
@@ -56,18 +52,10 @@ class QuadSimEnv:
     - reward: float () `-(e'Qe + u'Ru) / (sum q_c + sum r_c)` on the true error after the step.
     - termination: a rate leaves its soft limit (if `terminate_on_soft_limit`) or the state is non-finite.
     - truncation: `t_end` reached; never reported as termination.
-
-    `layout` (static) picks how the integrator holds the state, see `LAYOUTS`: keep "components" for
-    vmapped batches, `env.replace(layout="rows")` for a single env in a scan (about three times faster).
     """
 
     config: EnvConfig = struct.field(pytree_node=False)
     params: EnvParams
-    layout: str = struct.field(pytree_node=False, default="components")
-
-    def __post_init__(self):
-        if self.layout not in LAYOUTS:
-            raise ValueError(f"layout must be one of {LAYOUTS}; got {self.layout!r}")
 
     @property
     def observation_size(self) -> int:
@@ -107,19 +95,18 @@ class QuadSimEnv:
         else:
             process_noise = None
 
-        z, torque = self._integrate(state.x, state.torque, command, process_noise, params)
-        z = tuple(dynamics.wrap_angle(zi) if i in ANGLE_INDEX else zi for i, zi in enumerate(z))
-        x = jnp.stack(z)
-        error = _error_components(state.reference, z)
+        (angles, rates), torque = self._integrate(state.x, state.torque, command, process_noise, params)
+        x = dynamics.join((dynamics.wrap_angle(angles), rates))
+        error = tracking_error(state.reference, x)
         if cfg.stochastic:
             x_measured = self._measure(k_measure, x, params)
             obs = tracking_error(state.reference, x_measured)
         else:
-            x_measured, obs = x, jnp.stack(error)
+            x_measured, obs = x, error
         step = state.step + 1
-        terminated = ~_all_finite(z)
+        terminated = ~jnp.all(jnp.isfinite(x))
         if cfg.terminate_on_soft_limit:
-            terminated |= _exceeds(tuple(z[i] for i in RATE_INDEX), params.soft_rate_limit)
+            terminated |= exceeds_soft_limits(x, params)
         return state.replace(
             x=x,
             x_measured=x_measured,
@@ -186,30 +173,28 @@ class QuadSimEnv:
         )
 
     def _integrate(self, x, torque, command, process_noise, params):
+        """The substeps of one control period on (angles, rates), torque lagging toward `command`."""
         cfg = self.config
         tableau = TABLEAUX[cfg.integrator]
         h = 1.0 / cfg.sim_freq
-        field = dynamics.vector_field(cfg.nonlinear)
+        field = dynamics.attitude_field(cfg.nonlinear)
         lagged = params.actuator_tau > 0
         lag = jnp.where(lagged, -jnp.expm1(-h / params.actuator_tau), 1.0)
-        target = tuple(command[i] for i in range(3))
-        noise = None if process_noise is None else dynamics.components(process_noise)
+        noise = None if process_noise is None else dynamics.split(process_noise)
 
-        if self.layout == "rows":
-            return _integrate_rows(tableau, cfg.nonlinear, h, cfg.substeps, x, torque, target, lagged, lag, noise, params)
+        def rhs_at(u):
+            if noise is None:
+                return lambda z: field(z, u, params)
+            return lambda z: jax.tree.map(jnp.add, field(z, u, params), noise)
 
         def substep(_, carry):
-            zi, ui = carry
-            ui = tuple(jnp.where(lagged, u + lag * (c - u), c) for u, c in zip(ui, target))
-            if noise is None:
-                rhs = lambda s: field(s, ui, params)  # noqa: E731
-            else:
-                rhs = lambda s: tuple(d + w for d, w in zip(field(s, ui, params), noise))  # noqa: E731
-            return rk_step(tableau, rhs, zi, h), ui
+            z, u = carry
+            u = jnp.where(lagged, u + lag * (command - u), command)
+            return rk_step(tableau, rhs_at(u), z, h), u
 
-        u0 = tuple(torque[i] for i in range(3))
-        z, u = jax.lax.fori_loop(0, cfg.substeps, substep, (dynamics.components(x), u0), unroll=True)
-        return z, jnp.stack(u)
+        # A rolled loop: its carry is where XLA materialises the state, so no substep is fused (and
+        # recomputed) into the consumers of the next one.
+        return jax.lax.fori_loop(0, cfg.substeps, substep, (dynamics.split(x), torque))
 
     def _measure(self, key, x, params):
         return x + _gaussian(key, params.measurement_noise_mean, params.measurement_noise_var)
@@ -264,68 +249,14 @@ def tracking_error(reference: jax.Array, x: jax.Array) -> jax.Array:
 
 
 def reward(error: jax.Array, torque: jax.Array, params: EnvParams) -> jax.Array:
-    """Negative normalised quadratic cost of a tracking error (6,) and a torque (3,), arrays or tuples."""
-    q, r = params.q_matrix_diag, params.r_matrix_diag
-    cost = q[0] * error[0] ** 2
-    for i in range(1, OBS_SIZE):
-        cost = cost + q[i] * error[i] ** 2
-    for j in range(ACTION_SIZE):
-        cost = cost + r[j] * torque[j] ** 2
+    """Negative normalised quadratic cost of a tracking error (6,) and a torque (3,)."""
+    cost = jnp.sum(params.q_matrix_diag * error**2) + jnp.sum(params.r_matrix_diag * torque**2)
     return -cost / params.cost_normaliser
 
 
 def exceeds_soft_limits(x: jax.Array, params: EnvParams) -> jax.Array:
     """Whether any rate of `x` is beyond its soft limit."""
-    return _exceeds(tuple(x[i] for i in RATE_INDEX), params.soft_rate_limit)
-
-
-def _exceeds(rates, limit):
-    out = jnp.abs(rates[0]) > limit[0]
-    for i in range(1, len(rates)):
-        out = out | (jnp.abs(rates[i]) > limit[i])
-    return out
-
-
-def _all_finite(z):
-    out = jnp.isfinite(z[0])
-    for zi in z[1:]:
-        out = out & jnp.isfinite(zi)
-    return out
-
-
-def _error_components(reference, z):
-    return tuple(dynamics.wrap_angle(reference[i] - zi) if i in ANGLE_INDEX else reference[i] - zi for i, zi in enumerate(z))
-
-
-def _integrate_rows(tableau, nonlinear, h, substeps, x, torque, target, lagged, lag, noise, params):
-    """The substeps on (angles, rates) 3-vectors: the same arithmetic as the six-component form."""
-    inertia = params.inertia
-    gyro = jnp.stack([inertia[1] - inertia[2], inertia[2] - inertia[0], inertia[0] - inertia[1]])
-    target = jnp.stack(target)
-    angle_noise, rate_noise = (None, None) if noise is None else (jnp.stack(noise[0::2]), jnp.stack(noise[1::2]))
-
-    def rhs_of(ui):
-        def rhs(z):
-            _, rate = z
-            if nonlinear:
-                coupling = gyro * jnp.stack([rate[1], rate[2], rate[0]]) * jnp.stack([rate[2], rate[0], rate[1]])
-                accel = (coupling + ui) / inertia
-            else:
-                accel = ui / inertia
-            if noise is None:
-                return rate, accel
-            return rate + angle_noise, accel + rate_noise
-
-        return rhs
-
-    def substep(_, carry):
-        zi, ui = carry
-        ui = jnp.where(lagged, ui + lag * (target - ui), target)
-        return rk_step(tableau, rhs_of(ui), zi, h), ui
-
-    z0 = (jnp.stack([x[i] for i in ANGLE_INDEX]), jnp.stack([x[i] for i in RATE_INDEX]))
-    (angles, rates), u = jax.lax.fori_loop(0, substeps, substep, (z0, torque), unroll=True)
-    return (angles[0], rates[0], angles[1], rates[1], angles[2], rates[2]), u
+    return jnp.any(jnp.abs(dynamics.split(x)[1]) > params.soft_rate_limit)
 
 
 def _gaussian(key, mean, var):

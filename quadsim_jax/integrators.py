@@ -80,8 +80,7 @@ TABLEAUX = {t.name: t for t in (DOPRI5, RK4, EULER)}
 def rk_step(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array) -> PyTree:
     """One explicit Runge-Kutta step of size `h` for the autonomous field `f` over any pytree state.
 
-    A tuple of scalars keeps every stage elementwise: vmapped, each leaf is one contiguous batch row.
-    The step size is folded into the tableau coefficients, so each stage costs one multiply-add per term.
+    Stages combine leaf by leaf (the env's state is the pair (angles, rates)). The step size is folded into the tableau coefficients, so each stage costs one multiply-add per term.
     """
 
     def combine(weights, ks):

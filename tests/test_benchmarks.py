@@ -75,20 +75,3 @@ def test_gpu_sweep_refuses_without_gpu_and_runs_when_allowed(tmp_path):
     gpu_sweep.main(["--quick", "--allow-cpu", "--out", str(tmp_path)])
     results = json.loads((tmp_path / "gpu_results.json").read_text())
     assert results["device_kind"] == jax.devices()[0].device_kind and results["rows"]
-
-
-@pytest.mark.parametrize("nonlinear, stochastic", [(True, False), (True, True), (False, True)])
-def test_single_env_rows_layout_follows_the_paper_peer_like_the_default(nonlinear, stochastic):
-    from benchmarks.throughput import pd_policy
-
-    env = quadsim_jax.make(nonlinear=nonlinear, stochastic=stochastic)
-
-    def run(e):
-        body = lambda s, _: (e.step(s, pd_policy(s.obs)),) * 2  # noqa: E731
-        return jax.jit(lambda k: jax.lax.scan(body, e.reset(k), None, length=50)[1])(jax.random.PRNGKey(3))
-
-    default, rows = run(env), run(env.replace(layout="rows"))
-    np.testing.assert_allclose(np.asarray(rows.x), np.asarray(default.x), atol=1e-4)
-    np.testing.assert_allclose(np.asarray(rows.reward), np.asarray(default.reward), atol=1e-5)
-    with pytest.raises(ValueError, match="layout must be one of"):
-        env.replace(layout="columns")

@@ -58,10 +58,10 @@ def test_invalid_tableau_is_rejected_at_construction():
 
 
 def _integrate_np(tableau, x0, u, t_end, steps, params):
-    field = dynamics.vector_field(True)
+    field = dynamics.attitude_field(True)
     u = jnp.asarray(u)
-    z = integrate(tableau, lambda z: field(z, u, params), dynamics.components(jnp.asarray(x0)), t_end / steps, steps)
-    return np.array(jnp.stack(z))
+    z = integrate(tableau, lambda z: field(z, u, params), dynamics.split(jnp.asarray(x0)), t_end / steps, steps)
+    return np.array(dynamics.join(z))
 
 
 @pytest.mark.parametrize("tableau, order", [(DOPRI5, 5), (RK4, 4), (EULER, 1)])
@@ -128,10 +128,10 @@ def test_torque_free_rigid_body_conserves_energy_and_momentum():
     with jax.enable_x64(True):
         params = quadsim_jax.make_params()
         x0 = jnp.array([0.0, 3.0, 0.0, -4.0, 0.0, 5.0])
-        field = dynamics.vector_field(True)
+        field = dynamics.attitude_field(True)
         zero = jnp.zeros(3)
-        z = integrate(DOPRI5, lambda z: field(z, zero, params), dynamics.components(x0), 1.0 / 250, 5 * 250)
-        x = jnp.stack(z)
+        z = integrate(DOPRI5, lambda z: field(z, zero, params), dynamics.split(x0), 1.0 / 250, 5 * 250)
+        x = dynamics.join(z)
         for invariant in (dynamics.rotational_energy, dynamics.angular_momentum_squared):
             before, after = float(invariant(x0, params)), float(invariant(x, params))
             assert abs(after - before) / before < 1e-10

@@ -138,7 +138,7 @@ def nmpc(
     terminal = jnp.asarray(qp.terminal, dtype)
     u_limit = jnp.asarray(model.u_limit, dtype)
     tableau = TABLEAUX[env.config.integrator]
-    field = dynamics.vector_field(True)
+    field = dynamics.attitude_field(True)
     h = jnp.asarray(1.0 / env.config.sim_freq, dtype)
     substeps = env.config.substeps
     step = 1.0 / qp.lipschitz
@@ -147,10 +147,10 @@ def nmpc(
         torque = action * u_limit
         rhs = lambda c: field(c, torque, params)  # noqa: E731
         z = jax.lax.fori_loop(0, substeps, lambda _, c: rk_step(tableau, rhs, c, h), z)
-        return z, jnp.stack(z)
+        return z, dynamics.join(z)
 
     def cost(actions, relative):
-        _, states = jax.lax.scan(advance, dynamics.components(relative), actions)
+        _, states = jax.lax.scan(advance, dynamics.split(relative), actions)
         stage = jnp.sum(q_diag * states[:-1] ** 2) + jnp.sum(r_diag * actions**2)
         return 0.5 * (stage + states[-1] @ terminal @ states[-1])
 
