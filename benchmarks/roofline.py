@@ -30,14 +30,13 @@ ACTUATOR_FLOPS = 3 * 3  # per substep: u + lag (c - u) on each axis
 def flops_per_env_step(config: EnvConfig) -> dict[str, int]:
     """Hand count of float operations in one env step (a multiply-add counted as 2), by part.
 
-    Only the rate components feed the vector field, so the stage values of the angles are never formed
-    (XLA removes them); the angles appear once, in the final combination.
+    As `second_order_rk_step` computes it: only the stage rates feed the vector field, so no stage angle is
+    formed; the new angles are `angles + h rates + h^2 (b @ A) K` and the new rates `rates + h b K`.
     """
     tableau = TABLEAUX[config.integrator]
-    terms = [sum(1 for w in row if w != 0.0) for row in tableau.a]
-    final_terms = sum(1 for w in tableau.b if w != 0.0)
-    stage_rates = sum(3 * 2 * n for n in terms)  # the rate components of every stage value
-    final = 6 * 2 * final_terms
+    nonzero = lambda weights: sum(1 for w in weights if w != 0.0)  # noqa: E731
+    stage_rates = sum(3 * 2 * nonzero(row) for row in tableau.a)
+    final = 3 * 2 * nonzero(tableau.b) + 3 * 2 * (1 + nonzero(tableau.b_a))
     field = tableau.stages * FIELD_FLOPS[config.nonlinear]
     per_substep = stage_rates + final + field + ACTUATOR_FLOPS
     parts = {

@@ -11,7 +11,7 @@ from flax import struct
 
 from quadsim_jax import dynamics
 from quadsim_jax.config import ANGLE_INDEX, EnvConfig, EnvParams, make_params
-from quadsim_jax.integrators import TABLEAUX, rk_step
+from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
 
 OBS_SIZE = 6
 ACTION_SIZE = 3
@@ -177,20 +177,21 @@ class QuadSimEnv:
         cfg = self.config
         tableau = TABLEAUX[cfg.integrator]
         h = 1.0 / cfg.sim_freq
-        field = dynamics.attitude_field(cfg.nonlinear)
         lagged = params.actuator_tau > 0
         lag = jnp.where(lagged, -jnp.expm1(-h / params.actuator_tau), 1.0)
-        noise = None if process_noise is None else dynamics.split(process_noise)
+        angle_noise, rate_noise = (None, None) if process_noise is None else dynamics.split(process_noise)
 
-        def rhs_at(u):
-            if noise is None:
-                return lambda z: field(z, u, params)
-            return lambda z: jax.tree.map(jnp.add, field(z, u, params), noise)
+        def acceleration_at(u):
+            def g(_, rates):
+                accel = dynamics.angular_acceleration(rates, u, params, cfg.nonlinear)
+                return accel if rate_noise is None else accel + rate_noise
+
+            return g
 
         def substep(_, carry):
             z, u = carry
             u = jnp.where(lagged, u + lag * (command - u), command)
-            return rk_step(tableau, rhs_at(u), z, h), u
+            return second_order_rk_step(tableau, acceleration_at(u), z, h, drift=angle_noise), u
 
         # A rolled loop: its carry is where XLA materialises the state, so no substep is fused (and
         # recomputed) into the consumers of the next one.

@@ -41,6 +41,31 @@ class ButcherTableau:
         """Number of vector-field evaluations per step."""
         return len(self.b)
 
+    @property
+    def matrix(self) -> np.ndarray:
+        """(stages, stages) strictly lower triangular coefficient matrix A."""
+        a = np.zeros((self.stages, self.stages))
+        for i, row in enumerate(self.a):
+            a[i, :i] = row
+        return a
+
+    @property
+    def a_squared(self) -> tuple[tuple[float, ...], ...]:
+        """Rows of A @ A (row i holds entries 0..i-1): the h^2 weights of the stage positions of a
+        second-order system."""
+        a2 = self.matrix @ self.matrix
+        return tuple(tuple(_snap(v) for v in a2[i, :i]) for i in range(self.stages))
+
+    @property
+    def b_a(self) -> tuple[float, ...]:
+        """b @ A: the h^2 weights of the new position of a second-order system."""
+        return tuple(_snap(v) for v in np.asarray(self.b) @ self.matrix)
+
+
+def _snap(value: float) -> float:
+    """Rounding residue of an exact zero (the tableau's entries are at most ~12 in size) back to 0."""
+    return 0.0 if abs(value) < 1e-13 else float(value)
+
 
 def _tableau(name: str, a, b, c, order: int) -> ButcherTableau:
     as_float = lambda row: tuple(float(Fraction(v)) for v in row)  # noqa: E731
@@ -80,26 +105,52 @@ TABLEAUX = {t.name: t for t in (DOPRI5, RK4, EULER)}
 def rk_step(tableau: ButcherTableau, f: VectorField, x: PyTree, h: jax.Array) -> PyTree:
     """One explicit Runge-Kutta step of size `h` for the autonomous field `f` over any pytree state.
 
-    Stages combine leaf by leaf (the env's state is the pair (angles, rates)). The step size is folded into the tableau coefficients, so each stage costs one multiply-add per term.
+    Stages combine leaf by leaf; the step size is folded into the tableau coefficients, so each stage
+    costs one multiply-add per term.
     """
-
-    def combine(weights, ks):
-        terms = [(h * w, k) for w, k in zip(weights, ks) if w != 0.0]
-        if not terms:
-            return x
-
-        def leaf(x0, *kk):
-            increment = terms[0][0] * kk[0]
-            for (c, _), ki in zip(terms[1:], kk[1:]):
-                increment = increment + c * ki
-            return x0 + increment
-
-        return jax.tree.map(leaf, x, *[k for _, k in terms])
-
     ks = []
     for row in tableau.a:
-        ks.append(f(combine(row, ks)))
-    return combine(tableau.b, ks)
+        ks.append(f(_combine(x, h, row, ks)))
+    return _combine(x, h, tableau.b, ks)
+
+
+def second_order_rk_step(
+    tableau: ButcherTableau,
+    g: Callable[[PyTree, PyTree], PyTree],
+    z: tuple[PyTree, PyTree],
+    h: jax.Array,
+    drift: PyTree | None = None,
+) -> tuple[PyTree, PyTree]:
+    """`rk_step` of `q' = v + drift, v' = g(q, v)` on `z = (q, v)`, with no stage of `q'` formed.
+
+    The tableau applied to the first-order system, rewritten exactly: the stage positions are
+    `q + c h (v + drift) + h^2 (A @ A) K` and the new position `q + h (v + drift) + h^2 (b @ A) K`, where
+    `K` are the stage values of `g`. Stage positions `g` ignores cost nothing (XLA drops them).
+    """
+    q, v = z
+    qdot = v if drift is None else jax.tree.map(jnp.add, v, drift)
+    ks = []
+    for row, row2, c in zip(tableau.a, tableau.a_squared, tableau.c):
+        stage_v = _combine(v, h, row, ks)
+        stage_q = _combine(jax.tree.map(lambda qi, di: qi + (h * c) * di, q, qdot), h * h, row2, ks)
+        ks.append(g(stage_q, stage_v))
+    new_q = _combine(jax.tree.map(lambda qi, di: qi + h * di, q, qdot), h * h, tableau.b_a, ks)
+    return new_q, _combine(v, h, tableau.b, ks)
+
+
+def _combine(x: PyTree, scale, weights, ks) -> PyTree:
+    """`x + scale * sum_j weights[j] ks[j]`, leaf by leaf, skipping zero weights."""
+    terms = [(scale * w, k) for w, k in zip(weights, ks) if w != 0.0]
+    if not terms:
+        return x
+
+    def leaf(x0, *kk):
+        increment = terms[0][0] * kk[0]
+        for (c, _), ki in zip(terms[1:], kk[1:]):
+            increment = increment + c * ki
+        return x0 + increment
+
+    return jax.tree.map(leaf, x, *[k for _, k in terms])
 
 
 def integrate(

@@ -40,14 +40,15 @@ def test_state_bytes_per_env_match_the_fields():
 
 
 def test_dopri5_flop_count_by_hand():
-    # Per substep: the rate components of the six stage values need 0+1+2+3+4+5 = 15 multiply-adds each
-    # (3 rates, 2 flops) = 90; the final combination 5 nonzero weights x 6 components x 2 = 60; the field
+    # Per substep: the stage rates need 0+1+2+3+4+5 = 15 multiply-adds each (3 rates, 2 flops) = 90; the new
+    # rates 5 nonzero weights of b x 3 x 2 = 30; the new angles angles + h rates (3 x 2) plus the 4 nonzero
+    # weights of b @ A = b (1 - c) (entry 2: b_2 = 0; the last: c = 1) x 3 x 2 = 30; the field
     # 6 stages x 3 rates x 4 = 72; the actuator update 9. Five substeps at 250 / 50 Hz.
     flops = roofline.flops_per_env_step(EnvConfig())
-    assert flops["integrator_per_substep"] == 90 + 60 + 72 + 9
+    assert flops["integrator_per_substep"] == 90 + 30 + 30 + 72 + 9
     assert flops["integrator"] == 5 * 231
     linear = roofline.flops_per_env_step(EnvConfig(nonlinear=False))
-    assert linear["integrator_per_substep"] == 90 + 60 + 6 * 3 + 9
+    assert linear["integrator_per_substep"] == 90 + 30 + 30 + 6 * 3 + 9
 
 
 def test_paper_style_peer_tracks_the_jax_env_in_float64():

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 import quadsim_jax
 from quadsim_jax import dynamics
-from quadsim_jax.integrators import DOPRI5, EULER, RK4, TABLEAUX, ButcherTableau, integrate
+from quadsim_jax.integrators import DOPRI5, EULER, RK4, TABLEAUX, ButcherTableau, integrate, rk_step, second_order_rk_step
 
 INERTIA = np.array([0.0213, 0.02217, 0.0282])
 
@@ -48,6 +48,42 @@ def test_dopri5_satisfies_fifth_order_conditions():
     assert b @ (a @ (a @ c)) == pytest.approx(1 / 24, abs=1e-14)
     assert b @ (a @ (a @ (a @ c))) == pytest.approx(1 / 120, abs=1e-14)
     assert b @ ((a @ c) ** 2) == pytest.approx(1 / 20, abs=1e-14)
+
+
+@pytest.mark.parametrize("tableau", list(TABLEAUX.values()), ids=list(TABLEAUX))
+def test_second_order_weights_follow_from_the_order_conditions(tableau):
+    # b @ A @ 1 = b @ c = 1/2 for any method of order >= 2; A @ A @ 1 = A @ c.
+    b_a, a2 = np.array(tableau.b_a), tableau.a_squared
+    if tableau.order >= 2:
+        assert b_a.sum() == pytest.approx(0.5, abs=1e-14)
+    a = tableau.matrix
+    np.testing.assert_allclose([sum(row) for row in a2], a @ np.array(tableau.c), atol=1e-14)
+    if tableau is DOPRI5:
+        # Dormand and Prince's simplifying condition sum_i b_i a_ij = b_j (1 - c_j): exact zeros stay zero.
+        assert b_a.tolist() == pytest.approx((np.array(DOPRI5.b) * (1 - np.array(DOPRI5.c))).tolist(), abs=1e-15)
+        assert b_a[1] == 0.0 and b_a[5] == 0.0
+
+
+@pytest.mark.parametrize("tableau", list(TABLEAUX.values()), ids=list(TABLEAUX))
+def test_second_order_step_equals_the_tableau_on_the_first_order_system(tableau):
+    """A damped, driven pendulum whose acceleration depends on both q and v, with a drift on q'."""
+    with jax.enable_x64(True):
+        drift = jnp.array([0.3, -0.2])
+
+        def g(q, v):
+            return -9.0 * jnp.sin(q) - 0.4 * v + jnp.array([1.0, 0.5]) * v**2
+
+        def first_order(z):
+            q, v = z
+            return v + drift, g(q, v)
+
+        z = (jnp.array([0.7, -1.2]), jnp.array([2.0, 0.5]))
+        for _ in range(20):
+            expected = rk_step(tableau, first_order, z, 0.05)
+            got = second_order_rk_step(tableau, g, z, 0.05, drift=drift)
+            for e, o in zip(expected, got):
+                np.testing.assert_allclose(np.asarray(o), np.asarray(e), rtol=1e-13, atol=1e-13)
+            z = expected
 
 
 def test_invalid_tableau_is_rejected_at_construction():
