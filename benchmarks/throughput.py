@@ -117,8 +117,8 @@ def step_compile_seconds(variant: str = "nonlinear_deterministic") -> dict[str, 
 
 
 def sweep(quick: bool = False, variants=None, batch_sizes=None, log=print) -> dict[str, Any]:
-    """Every variant over every batch size (params shared by the batch), plus per-env params with and
-    without `step_autoreset` on the default variant (autoreset rows carry per-env params, as training does)."""
+    """Every variant over every batch size (params shared by the batch), plus `step_autoreset` and per-env
+    params (as brax training carries them) on the default variant."""
     variants = list(VARIANTS) if variants is None else variants
     default = variants[0]
     if batch_sizes is None:
@@ -131,7 +131,7 @@ def sweep(quick: bool = False, variants=None, batch_sizes=None, log=print) -> di
             log(_describe(rows[-1]))
     extra_batches = batch_sizes[-1:] if quick else tuple(b for b in batch_sizes if b in (1, 1024, 16384, 131072))
     for batch in extra_batches:
-        for kwargs in ({"autoreset": True, "shared_params": False}, {"shared_params": False}):
+        for kwargs in ({"autoreset": True}, {"autoreset": True, "shared_params": False}, {"shared_params": False}):
             rows.append(measure(default, batch, **kwargs, **options))
             log(_describe(rows[-1]))
     return {"rows": rows, **step_compile_seconds(default)}

@@ -126,8 +126,9 @@ class QuadSimEnv:
         """`step`, then a genuinely new episode where it ended; `final_obs` keeps the last observation.
 
         Reward and flags stay those of the finished step. The new episode draws a new reference and new
-        randomised parameters from the state's key; in "persistent" mode the dynamics state carries over
-        unless it left its soft limits.
+        randomised parameters (from `params`, default the env's) from the state's key; in "persistent"
+        mode the dynamics state carries over unless it left its soft limits. Without randomisation and
+        `params`, it keeps the state's params, so a vmapped batch may share one `EnvParams`.
         """
         stepped = self.step(state, action)
         fresh = self.next_episode(stepped, params)
@@ -137,7 +138,11 @@ class QuadSimEnv:
             truncated=stepped.truncated,
             final_obs=stepped.obs,
         )
-        return jax.tree.map(lambda new, old: jnp.where(stepped.done, new, old), fresh, stepped)
+        pick = lambda new, old: jnp.where(stepped.done, new, old)  # noqa: E731
+        if params is not None or self.config.randomizes_params:
+            return jax.tree.map(pick, fresh, stepped)
+        merged = jax.tree.map(pick, fresh.replace(params=None), stepped.replace(params=None))
+        return merged.replace(params=stepped.params)
 
     def next_episode(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
         """The first state of the episode after `state`, honouring `reset_mode`."""

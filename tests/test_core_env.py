@@ -144,6 +144,22 @@ def test_auto_reset_draws_new_episodes_and_keeps_final_observation():
     assert len(references) == 4
 
 
+def test_auto_reset_keeps_a_shared_params_batch_shared():
+    env = quadsim_jax.make(t_end=0.1)
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 8))
+    axes = jax.tree.map(lambda _: 0, states).replace(params=None)
+    shared = jax.vmap(env.step_autoreset, in_axes=(axes, 0), out_axes=axes)
+    per_env = jax.vmap(env.step_autoreset)
+    a, b = states.replace(params=env.params), states
+    for _ in range(7):
+        actions = jnp.full((8, 3), 0.3)
+        a, b = shared(a, actions), per_env(b, actions)
+    assert a.params.inertia.shape == (3,) and int(a.step[0]) == 2
+    drop = lambda s: s.replace(params=None, key=jax.random.key_data(s.key))  # noqa: E731
+    for x, y in zip(jax.tree.leaves(drop(a)), jax.tree.leaves(drop(b))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_domain_randomisation_draws_per_env_parameters_within_ranges():
     env = quadsim_jax.make(inertia_randomization=0.2, motor_randomization=0.1)
     states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 256))
