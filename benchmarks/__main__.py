@@ -8,12 +8,12 @@ import pathlib
 import time
 from typing import Any
 
-PARTS = ("throughput", "roofline", "paper_baseline", "sharding", "adapters")
+PARTS = ("throughput", "roofline", "paper_baseline", "sharding", "adapters", "training")
 
 
 def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
-    """Runs the selected parts in this process (sharding in subprocesses) and returns their results."""
-    from benchmarks import paper_baseline, roofline, sharding, throughput
+    """Runs the selected parts in this process (sharding and training in subprocesses); returns the results."""
+    from benchmarks import paper_baseline, roofline, sharding, throughput, training
     from benchmarks.machine_info import machine
     from quadsim_jax.config import EnvConfig
 
@@ -44,8 +44,14 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
         log(f"speed-up over the paper-style env: {results['speedup_vs_paper']['best_batch']:.0f}x (best batch)")
     if "sharding" not in skip:
         results["sharding"] = sharding.sweep(quick=quick, log=log)
+        if "paper_baseline" in results:
+            best = max(r["steps_per_s"] for r in results["sharding"]["rows"])
+            results["speedup_vs_paper"] = {**results.get("speedup_vs_paper", {}), "best_sharded": best / results["paper_baseline"]["steps_per_s"]}
+            log(f"speed-up over the paper-style env, sharded over host devices: {results['speedup_vs_paper']['best_sharded']:.0f}x")
     if "adapters" not in skip:
         results["adapters"] = _adapters(quick, log)
+    if "training" not in skip:
+        results["training"] = training.sweep(quick=quick, log=log)
     results["machine"]["load_average_end"] = __import__("os").getloadavg()
     return results
 

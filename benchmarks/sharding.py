@@ -13,8 +13,10 @@ import subprocess
 import sys
 from typing import Any
 
-DEVICE_COUNTS = (1, 2, 4, 8)
-QUICK_DEVICE_COUNTS = (1, 2)
+# Total batch sizes per forced host device count: small batches (cache-resident per core) on 1 and 2 devices.
+SWEEP = {1: (8192, 16384, 65536), 2: (8192, 16384, 65536), 4: (65536,), 8: (65536,)}
+QUICK_SWEEP = {1: (64,), 2: (64,)}
+TARGET_ENV_STEPS = 2_600_000  # per timed call
 
 
 def measure(batch: int, num_steps: int, variant: str = "nonlinear_deterministic", min_total: float = 0.3) -> dict[str, Any]:
@@ -64,12 +66,13 @@ def run_subprocess(devices: int, batch: int, num_steps: int, timeout: float = 30
 
 
 def sweep(quick: bool = False, log=print) -> dict[str, Any]:
-    """Steps/s over forced host device counts at a fixed total batch."""
-    counts, batch, steps = (QUICK_DEVICE_COUNTS, 64, 20) if quick else (DEVICE_COUNTS, 65536, 40)
+    """Steps/s over forced host device counts and total batch sizes."""
     rows = []
-    for n in counts:
-        rows.append(run_subprocess(n, batch, steps))
-        log(f"sharded over {n} host device(s), batch {batch}: {rows[-1]['steps_per_s'] / 1e6:.3f} M steps/s")
+    for n, batches in (QUICK_SWEEP if quick else SWEEP).items():
+        for batch in batches:
+            steps = 20 if quick else max(40, TARGET_ENV_STEPS // batch)
+            rows.append(run_subprocess(n, batch, steps))
+            log(f"sharded over {n} host device(s), batch {batch}: {rows[-1]['steps_per_s'] / 1e6:.3f} M steps/s")
     return {"rows": rows}
 
 

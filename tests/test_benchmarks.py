@@ -23,6 +23,8 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
     assert results["paper_baseline"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
     assert [r["devices"] for r in results["sharding"]["rows"]] == [1, 2]
+    (ppo,) = results["training"]["rows"]
+    assert ppo["algo"] == "ppo" and ppo["num_timesteps"] == 4096 and ppo["train_wall_s"] > 0
 
 
 def test_state_bytes_per_env_match_the_fields():
