@@ -24,17 +24,20 @@ from train import ppo_seeds
 
 ALGORITHMS = ("ppo", "sac", "apg")
 ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
+DISTRIBUTIONS = ("tanh_normal", "normal")
 
 # Termination carries no penalty and every reward is negative, so a soft-limit termination would teach the
 # agent to spin up and end its episodes early: training envs run their full time instead.
 # Two-second training episodes spend more of the budget on transients than on holding the reference.
 TRAIN_ENV_DEFAULTS: dict[str, Any] = {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 2.0}
+# PPO: five-second episodes, as in the paper's test; two-second ones left it a ~0.1 rad steady-state error.
+TRAIN_ENV_OVERRIDES: dict[str, dict[str, Any]] = {"ppo": {"t_end": 5.0}, "sac": {}, "apg": {}}
 
 COMMON: dict[str, tuple[Any, str]] = {
     "num_timesteps": (2_000_000, "env steps to train for (per seed)"),
     "num_envs": (256, "parallel training envs (split across local devices)"),
     "learning_rate": (1e-3, "Adam learning rate"),
-    "discounting": (0.98, "discount factor per control step (50 Hz: 0.98 looks ~1 s ahead)"),
+    "discounting": (0.98, "discount factor per control step (50 Hz: 0.98 looks ~1 s ahead, 0.99 ~2 s)"),
     "reward_scaling": (1.0, "factor on the reward seen by the learner"),
     "normalize_observations": (True, "running mean/std observation normaliser (saved with the policy)"),
     "num_evals": (6, "evaluations (progress lines) over the run, the first before training"),
@@ -52,10 +55,12 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
         "entropy_cost": (0.0, "entropy bonus weight"),
         "clipping_epsilon": (0.3, "PPO ratio clipping"),
         "gae_lambda": (0.95, "GAE lambda"),
-        "max_grad_norm": (0.0, "global gradient-norm clip (0: off)"),
+        "max_grad_norm": (1.0, "global gradient-norm clip (0: off); keeps lr 3e-3 stable"),
         "policy_hidden_layer_sizes": ((64, 64), "policy MLP hidden sizes"),
         "value_hidden_layer_sizes": ((64, 64), "value MLP hidden sizes"),
-        "init_noise_std": (0.3, "initial std of the policy's Gaussian (before tanh)"),
+        "distribution": ("tanh_normal", f"policy action distribution, one of {DISTRIBUTIONS}"),
+        "init_noise_std": (0.3, "initial std of the policy's Gaussian (normal only: tanh_normal learns a "
+                           "state-dependent std from the MLP, softplus(0) ~ 0.69 at init)"),
     },
     "sac": {
         "batch_size": (256, "transitions per gradient step"),
@@ -75,7 +80,9 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
 }
 
 ALGO_OVERRIDES: dict[str, dict[str, Any]] = {
-    "ppo": {},
+    # PPO: lr 3e-3 with a gradient clip of 1 learnt fastest and most reliably of the settings tried (issue 3);
+    # discount 0.99 looks ~2 s ahead, past a ~1 s settling (0.98 left a steady-state error, 0.995 did not learn).
+    "ppo": {"learning_rate": 3e-3, "discounting": 0.99},
     "sac": {"num_timesteps": 500_000, "num_envs": 128, "learning_rate": 1e-3, "activation": "relu"},
     "apg": {"num_timesteps": 1_000_000, "num_envs": 64, "learning_rate": 1e-3, "activation": "elu"},
 }
@@ -114,7 +121,8 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
         _add_flag(hyper, name, values[name], help_text)
     env = parser.add_argument_group("training environment (EnvConfig and EnvParams fields)")
     for field in dataclasses.fields(EnvConfig):
-        _add_flag(env, field.name, TRAIN_ENV_DEFAULTS.get(field.name, field.default), f"EnvConfig.{field.name}")
+        env_defaults = {**TRAIN_ENV_DEFAULTS, **TRAIN_ENV_OVERRIDES[algo]}
+        _add_flag(env, field.name, env_defaults.get(field.name, field.default), f"EnvConfig.{field.name}")
     for name, default in PARAM_DEFAULTS.items():
         _add_flag(env, name, None, f"EnvParams.{name} (default {default})", float_list=isinstance(default, tuple))
     return parser
@@ -142,6 +150,8 @@ def resolve(algo: str, args: argparse.Namespace) -> dict[str, Any]:
         hyper[name] = [int(n) for n in hyper[name]]
         if any(n <= 0 for n in hyper[name]):
             raise ValueError(f"{name} must be positive layer sizes; got {hyper[name]}")
+    if algo == "ppo" and hyper["distribution"] not in DISTRIBUTIONS:
+        raise ValueError(f"distribution must be one of {DISTRIBUTIONS}; got {hyper['distribution']!r}")
     if hyper["activation"] not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {ACTIVATIONS}; got {hyper['activation']!r}")
     for name in ("num_timesteps", "num_envs", "num_evals", "num_eval_envs"):
@@ -191,7 +201,9 @@ def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     networks = quiet_import("brax.training.networks")
     kwargs = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
     if algo == "ppo":
-        kwargs["init_noise_std"] = hyper["init_noise_std"]
+        kwargs["distribution_type"] = hyper["distribution"]
+        if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
+            kwargs.update(noise_std_type="log", init_noise_std=hyper["init_noise_std"])
     return {**kwargs, "activation": networks.ACTIVATION[hyper["activation"]]}
 
 
