@@ -51,7 +51,8 @@ def _random_policy_reward() -> float:
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="known defect (issue 3 open): 300 k PPO steps score about -28 on the paper's test, worse than zero torque",
+    reason="known defect (issue 3 open): short PPO runs do not learn yet; with the tuned defaults 400 k steps "
+    "scored -47.6 and -26.5 (seeds 0, 1), worse than zero torque; good policies appear only after ~1 M steps",
 )
 def test_short_ppo_run_learns(tmp_path):
     """300 k steps of PPO must at least halve the cost of doing nothing and beat random actions by as much.
