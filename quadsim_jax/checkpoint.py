@@ -21,15 +21,17 @@ ALGORITHMS = ("ppo", "sac", "apg")
 
 _brax_checkpoint = quiet_import("brax.training.checkpoint")
 _NETWORK_MODULES = {
-    "ppo": "brax.training.agents.ppo.networks",
+    "ppo": "quadsim_jax.networks",
     "sac": "brax.training.agents.sac.networks",
     "apg": "brax.training.agents.apg.networks",
 }
+_INFERENCE_MODULES = {**_NETWORK_MODULES, "ppo": "brax.training.agents.ppo.networks"}
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
 
 
 def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
-    """brax's network factory for `algo` with `kwargs` bound (hidden sizes, activation)."""
+    """brax's network factory for `algo` with `kwargs` bound (hidden sizes, activation); PPO's is
+    `quadsim_jax.networks.make_ppo_networks` (brax's, with the policy's structural options)."""
     _check_algo(algo)
     module = quiet_import(_NETWORK_MODULES[algo])
     return functools.partial(getattr(module, _FACTORIES[algo]), **kwargs)
@@ -93,7 +95,7 @@ def load_config(path: str | pathlib.Path) -> dict[str, Any]:
 
 def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
     """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
-    module = quiet_import(_NETWORK_MODULES[algo])
+    module = quiet_import(_INFERENCE_MODULES[algo])
     return module.make_inference_fn(networks)(tuple(params[:2]), deterministic=deterministic)
 
 

@@ -49,13 +49,9 @@ def _random_policy_reward() -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known defect (issue 3 open): short PPO runs do not learn yet; with the tuned defaults 400 k steps "
-    "scored -47.6 and -26.5 (seeds 0, 1), worse than zero torque; good policies appear only after ~1 M steps",
-)
 def test_short_ppo_run_learns(tmp_path):
-    """300 k steps of PPO must at least halve the cost of doing nothing and beat random actions by as much.
+    """300 k steps of PPO (brax rounds up to 409 600) must at least halve the cost of doing nothing and beat
+    random actions by as much (the default scored -1.02 and -2.03 there, seeds 0 and 1).
 
     Doing nothing costs about -16.4 on the paper's test (closed form); random actions do no better. A
     controller that reaches the reference in about a second (the yaw axis needs ~0.7 s at full torque) scores

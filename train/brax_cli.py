@@ -59,6 +59,9 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
         "policy_hidden_layer_sizes": ((64, 64), "policy MLP hidden sizes"),
         "value_hidden_layer_sizes": ((64, 64), "value MLP hidden sizes"),
         "distribution": ("tanh_normal", f"policy action distribution, one of {DISTRIBUTIONS}"),
+        "odd_policy": (True, "policy(-obs) = -policy(obs): no torque at zero error, so no steady-state offset"),
+        "per_axis_policy": (True, "each axis' action from its own angle and rate errors (one MLP shared by the axes)"),
+        "anchored_policy": (False, "subtract the policy's mean at zero error (no offset, cheaper than odd_policy)"),
         "init_noise_std": (0.3, "initial std of the policy's Gaussian (normal only: tanh_normal learns a "
                            "state-dependent std from the MLP, softplus(0) ~ 0.69 at init)"),
     },
@@ -82,7 +85,8 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
 ALGO_OVERRIDES: dict[str, dict[str, Any]] = {
     # PPO: lr 3e-3 with a gradient clip of 1 learnt fastest and most reliably of the settings tried (issue 3);
     # discount 0.99 looks ~2 s ahead, past a ~1 s settling (0.98 left a steady-state error, 0.995 did not learn).
-    "ppo": {"learning_rate": 3e-3, "discounting": 0.99},
+    # Reward scaling 10 (the normalised cost is ~1e-3 per step) with the odd per-axis policy met the quality goals.
+    "ppo": {"learning_rate": 3e-3, "discounting": 0.99, "reward_scaling": 10.0},
     "sac": {"num_timesteps": 500_000, "num_envs": 128, "learning_rate": 1e-3, "activation": "relu"},
     "apg": {"num_timesteps": 1_000_000, "num_envs": 64, "learning_rate": 1e-3, "activation": "elu"},
 }
@@ -201,7 +205,12 @@ def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     networks = quiet_import("brax.training.networks")
     kwargs = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
     if algo == "ppo":
-        kwargs["distribution_type"] = hyper["distribution"]
+        kwargs.update(
+            distribution_type=hyper["distribution"],
+            odd_policy=hyper["odd_policy"],
+            per_axis_policy=hyper["per_axis_policy"],
+            anchored_policy=hyper["anchored_policy"],
+        )
         if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
             kwargs.update(noise_std_type="log", init_noise_std=hyper["init_noise_std"])
     return {**kwargs, "activation": networks.ACTIVATION[hyper["activation"]]}

@@ -1,0 +1,150 @@
+"""brax PPO networks with two structural options for the policy (the value network stays brax's MLP).
+
+- `odd_policy`: `policy(-obs) = -policy(obs)`. The attitude error dynamics are odd (the linear model
+  exactly; the nonlinear one's gyroscopic coupling is second order in the rates), so the ideal controller
+  is too. An odd policy outputs exactly no torque at zero error, where a plain MLP keeps a learned offset
+  (a steady-state error). The action mean is the odd part of the network, `(m(obs) - m(-obs)) / 2`, and
+  its noise scale the even part; the normaliser is applied to `obs` and `-obs` alike.
+- `per_axis_policy`: each axis' action from that axis' angle and rate errors only, through one MLP shared
+  by the three axes (with a one-hot axis input). The linear model's axes are decoupled, so the full MLP's
+  cross-axis inputs only add cross-talk (large theta and psi errors pushing phi).
+
+- `anchored_policy`: the action mean minus its value at zero error, `m(obs) - m(0)`: no offset either, at
+  one extra network row per batch instead of twice the work, but not odd.
+
+All are off by default here (brax's networks); `python -m train ppo` turns on the first two (see `--help`).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+from flax import linen
+
+from quadsim_jax.brax_env import quiet_import
+
+_ppo_networks = quiet_import("brax.training.agents.ppo.networks")
+_networks = quiet_import("brax.training.networks")
+_types = quiet_import("brax.training.types")
+
+AXES = 3
+
+
+class PerAxisMLP(linen.Module):
+    """(..., 6) errors [e_phi, e_phidot, ...] -> each axis' action parameters from its own two errors.
+
+    tanh_normal: (..., 2 * 3) [loc per axis, scale per axis]. normal: ((..., 3) loc, (..., 3) std) with a
+    state-independent std, as brax's `PolicyModuleWithStd` with `noise_std_type="log"`.
+    """
+
+    hidden_layer_sizes: Sequence[int]
+    activation: Any
+    kernel_init: Any
+    distribution_type: str = "tanh_normal"
+    init_noise_std: float = 1.0
+
+    @linen.compact
+    def __call__(self, obs: jax.Array):
+        pairs = jnp.stack([obs[..., 0::2], obs[..., 1::2]], axis=-1)  # (..., 3, 2): angle and rate error
+        axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
+        outputs = 2 if self.distribution_type == "tanh_normal" else 1
+        mlp = _networks.MLP(
+            layer_sizes=list(self.hidden_layer_sizes) + [outputs], activation=self.activation, kernel_init=self.kernel_init
+        )
+        out = mlp(jnp.concatenate([pairs, axis], axis=-1))  # (..., 3, outputs)
+        if self.distribution_type == "tanh_normal":
+            return jnp.concatenate([out[..., 0], out[..., 1]], axis=-1)
+        std = _networks.LogParam(self.init_noise_std, size=AXES, name="std_logparam")()
+        return out[..., 0], jnp.broadcast_to(std, out.shape[:-1])
+
+
+def make_ppo_networks(
+    observation_size: int,
+    action_size: int,
+    odd_policy: bool = False,
+    per_axis_policy: bool = False,
+    anchored_policy: bool = False,
+    **kwargs: Any,
+):
+    """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked."""
+    base = _ppo_networks.make_ppo_networks(observation_size, action_size, **kwargs)
+    policy = base.policy_network
+    if per_axis_policy:
+        if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
+            raise ValueError(f"per_axis_policy needs 6 observations and 3 actions; got {observation_size}, {action_size}")
+        if kwargs.get("distribution_type", "tanh_normal") == "normal" and kwargs.get("noise_std_type") != "log":
+            raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
+        policy = _per_axis_policy(_flat_size(observation_size), **kwargs)
+    if odd_policy:
+        policy = _odd(policy, action_size)
+    if anchored_policy:
+        policy = _anchored(policy, action_size, _flat_size(observation_size))
+    return base.replace(policy_network=policy)
+
+
+def _flat_size(observation_size) -> int:
+    return int(observation_size[-1]) if isinstance(observation_size, (tuple, list)) else int(observation_size)
+
+
+def _per_axis_policy(
+    observation_size: int,
+    preprocess_observations_fn=_types.identity_observation_preprocessor,
+    policy_hidden_layer_sizes: Sequence[int] = (32,) * 4,
+    activation=linen.swish,
+    policy_network_kernel_init_fn=jax.nn.initializers.lecun_uniform,
+    policy_network_kernel_init_kwargs=None,
+    distribution_type: str = "tanh_normal",
+    init_noise_std: float = 1.0,
+    **_: Any,
+):
+    module = PerAxisMLP(
+        hidden_layer_sizes=tuple(policy_hidden_layer_sizes),
+        activation=activation,
+        kernel_init=policy_network_kernel_init_fn(**(policy_network_kernel_init_kwargs or {})),
+        distribution_type=distribution_type,
+        init_noise_std=init_noise_std,
+    )
+
+    def apply(processor_params, policy_params, obs):
+        return module.apply(policy_params, preprocess_observations_fn(obs, processor_params))
+
+    return _networks.FeedForwardNetwork(init=lambda key: module.init(key, jnp.zeros((1, observation_size))), apply=apply)
+
+
+def _odd(policy, action_size: int):
+    def apply(processor_params, policy_params, obs):
+        plus = policy.apply(processor_params, policy_params, obs)
+        minus = policy.apply(processor_params, policy_params, -obs)
+        if isinstance(plus, tuple):  # normal: (loc, std)
+            return (plus[0] - minus[0]) / 2, (plus[1] + minus[1]) / 2
+        loc = (plus[..., :action_size] - minus[..., :action_size]) / 2
+        scale = (plus[..., action_size:] + minus[..., action_size:]) / 2
+        return jnp.concatenate([loc, scale], axis=-1)
+
+    return _networks.FeedForwardNetwork(init=policy.init, apply=apply)
+
+
+def _anchored(policy, action_size: int, observation_size: int):
+    def apply(processor_params, policy_params, obs):
+        out = policy.apply(processor_params, policy_params, obs)
+        at_zero = policy.apply(processor_params, policy_params, jnp.zeros((1, observation_size), obs.dtype))
+        if isinstance(out, tuple):
+            return out[0] - at_zero[0][0], out[1]
+        return jnp.concatenate([out[..., :action_size] - at_zero[0, :action_size], out[..., action_size:]], axis=-1)
+
+    return _networks.FeedForwardNetwork(init=policy.init, apply=apply)
+
+
+# brax's checkpoints record a factory's keyword arguments from its signature: show brax's and ours.
+_signature = inspect.signature(_ppo_networks.make_ppo_networks)
+make_ppo_networks.__signature__ = _signature.replace(
+    parameters=[
+        *_signature.parameters.values(),
+        inspect.Parameter("odd_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
+        inspect.Parameter("per_axis_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
+        inspect.Parameter("anchored_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
+    ]
+)

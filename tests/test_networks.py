@@ -1,0 +1,100 @@
+"""The PPO policy's structural options: odd in the observation, per axis, saved and loaded with them."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from quadsim_jax import checkpoint, networks
+from quadsim_jax.brax_env import quiet_import
+
+running_statistics = quiet_import("brax.training.acme.running_statistics")
+specs = quiet_import("brax.training.acme.specs")
+
+SMALL = {"policy_hidden_layer_sizes": (16, 16), "value_hidden_layer_sizes": (8,)}
+OPTIONS = [
+    {"odd_policy": True},
+    {"per_axis_policy": True},
+    {"odd_policy": True, "per_axis_policy": True},
+    {"odd_policy": True, "per_axis_policy": True, "distribution_type": "normal", "noise_std_type": "log", "init_noise_std": 0.3},
+]
+
+
+def _policy(options, key=jax.random.PRNGKey(0)):
+    """A random policy and a normaliser fitted to data with a nonzero mean (so the symmetry must survive it)."""
+    nets = networks.make_ppo_networks(6, 3, preprocess_observations_fn=running_statistics.normalize, **SMALL, **options)
+    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
+    normaliser = running_statistics.update(normaliser, 0.7 + 2.0 * jax.random.normal(key, (512, 6)))
+    params = nets.policy_network.init(jax.random.fold_in(key, 1))
+    return lambda obs: nets.policy_network.apply(normaliser, params, obs)
+
+
+def _loc(out):
+    return np.asarray(out[0] if isinstance(out, tuple) else out[..., :3])
+
+
+def _scale(out):
+    return np.asarray(out[1] if isinstance(out, tuple) else out[..., 3:])
+
+
+@pytest.mark.parametrize("options", [o for o in OPTIONS if o.get("odd_policy")], ids=str)
+def test_odd_policy_negates_its_mean_and_keeps_its_noise_under_a_negated_observation(options):
+    apply = _policy(options)
+    obs = 3.0 * jax.random.normal(jax.random.PRNGKey(2), (64, 6))
+    plus, minus = apply(obs), apply(-obs)
+    np.testing.assert_allclose(_loc(minus), -_loc(plus), atol=1e-6)
+    np.testing.assert_allclose(_scale(minus), _scale(plus), atol=1e-6)
+    assert np.abs(_loc(plus)).max() > 1e-3  # not trivially zero
+    np.testing.assert_allclose(_loc(apply(jnp.zeros((1, 6)))), 0.0, atol=1e-7)
+
+
+def test_a_plain_policy_is_not_odd():
+    apply = _policy({})
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, 6))
+    assert np.abs(_loc(apply(-obs)) + _loc(apply(obs))).max() > 1e-2
+
+
+@pytest.mark.parametrize("options", [o for o in OPTIONS if o.get("per_axis_policy")], ids=str)
+def test_per_axis_policy_acts_on_each_axis_from_its_own_errors_only(options):
+    apply = _policy(options)
+    obs = jax.random.normal(jax.random.PRNGKey(3), (32, 6))
+    base = _loc(apply(obs))
+    for axis in range(3):
+        moved = obs.at[:, 2 * axis].add(1.5).at[:, 2 * axis + 1].add(-2.0)
+        changed = _loc(apply(moved))
+        others = [i for i in range(3) if i != axis]
+        np.testing.assert_allclose(changed[:, others], base[:, others], atol=1e-6)
+        assert np.abs(changed[:, axis] - base[:, axis]).max() > 1e-3
+    # One MLP shared by the axes, told apart by a one-hot axis input: equal errors, different actions.
+    same = _loc(apply(jnp.tile(obs[:, :2], (1, 3))))
+    assert np.abs(same[:, 0] - same[:, 1]).max() > 1e-4
+
+
+def test_anchored_policy_gives_no_torque_at_zero_error_without_being_odd():
+    apply = _policy({"anchored_policy": True, "per_axis_policy": True})
+    np.testing.assert_allclose(_loc(apply(jnp.zeros((1, 6)))), 0.0, atol=1e-7)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, 6))
+    assert np.abs(_loc(apply(-obs)) + _loc(apply(obs))).max() > 1e-3
+
+
+def test_invalid_per_axis_settings_raise():
+    with pytest.raises(ValueError, match="6 observations and 3 actions"):
+        networks.make_ppo_networks(8, 3, per_axis_policy=True)
+    with pytest.raises(ValueError, match="noise_std_type 'log'"):
+        networks.make_ppo_networks(6, 3, per_axis_policy=True, distribution_type="normal")
+
+
+def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
+    options = {"odd_policy": True, "per_axis_policy": True}
+    nets = checkpoint.network_factory("ppo", **SMALL, **options)(6, 3, preprocess_observations_fn=running_statistics.normalize)
+    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
+    normaliser = running_statistics.update(normaliser, 0.5 + jax.random.normal(jax.random.PRNGKey(4), (256, 6)))
+    params = (normaliser, nets.policy_network.init(jax.random.PRNGKey(5)), nets.value_network.init(jax.random.PRNGKey(6)))
+    folder = checkpoint.save(tmp_path, 7, params, "ppo", {**SMALL, **options}, True, 6, 3)
+    assert checkpoint.load_config(folder)["network_factory_kwargs"]["per_axis_policy"] is True
+    policy = checkpoint.load_policy(folder)
+    obs = jax.random.normal(jax.random.PRNGKey(7), (16, 6))
+    act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
+    expected = np.tanh(_loc(nets.policy_network.apply(normaliser, params[1], obs)))
+    np.testing.assert_allclose(np.asarray(act(obs)), expected, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(act(-obs)), -expected, atol=1e-6)
