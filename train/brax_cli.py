@@ -216,6 +216,18 @@ def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     return {**kwargs, "activation": networks.ACTIVATION[hyper["activation"]]}
 
 
+# Hyperparameters handed to brax's trainers under their own names.
+_SHARED_TRAINER_FLAGS = ("num_timesteps", "discounting", "reward_scaling", "batch_size")
+PPO_TRAINER_FLAGS = _SHARED_TRAINER_FLAGS + (
+    "unroll_length", "num_minibatches", "num_updates_per_batch", "entropy_cost", "clipping_epsilon", "gae_lambda"
+)
+SAC_TRAINER_FLAGS = _SHARED_TRAINER_FLAGS + ("grad_updates_per_step", "tau", "min_replay_size", "max_replay_size")
+
+
+def _pick(values: dict[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
+    return {name: values[name] for name in names}
+
+
 def trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -> dict[str, Any]:
     """Keyword arguments of brax's `train` for `algo` from the resolved hyperparameters."""
     common = {
@@ -229,33 +241,9 @@ def trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -> dic
         "max_devices_per_host": hyper["max_devices_per_host"] or None,
     }
     if algo == "ppo":
-        return {
-            **common,
-            "num_timesteps": hyper["num_timesteps"],
-            "discounting": hyper["discounting"],
-            "reward_scaling": hyper["reward_scaling"],
-            "unroll_length": hyper["unroll_length"],
-            "batch_size": hyper["batch_size"],
-            "num_minibatches": hyper["num_minibatches"],
-            "num_updates_per_batch": hyper["num_updates_per_batch"],
-            "entropy_cost": hyper["entropy_cost"],
-            "clipping_epsilon": hyper["clipping_epsilon"],
-            "gae_lambda": hyper["gae_lambda"],
-            "max_grad_norm": hyper["max_grad_norm"] or None,
-            "run_evals": True,
-        }
+        return {**common, **_pick(hyper, PPO_TRAINER_FLAGS), "max_grad_norm": hyper["max_grad_norm"] or None, "run_evals": True}
     if algo == "sac":
-        return {
-            **common,
-            "num_timesteps": hyper["num_timesteps"],
-            "discounting": hyper["discounting"],
-            "reward_scaling": hyper["reward_scaling"],
-            "batch_size": hyper["batch_size"],
-            "grad_updates_per_step": hyper["grad_updates_per_step"],
-            "tau": hyper["tau"],
-            "min_replay_size": hyper["min_replay_size"],
-            "max_replay_size": hyper["max_replay_size"],
-        }
+        return {**common, **_pick(hyper, SAC_TRAINER_FLAGS)}
     steps_per_update = hyper["num_envs"] * hyper["horizon_length"]
     return {
         **common,
