@@ -123,26 +123,28 @@ class QuadSimEnv:
         )
 
     def step_autoreset(self, state: EnvState, action: jax.Array, params: EnvParams | None = None) -> EnvState:
-        """`step`, then a genuinely new episode where it ended; `final_obs` keeps the last observation.
+        """`step`, then `autoreset`: a genuinely new episode where this step ended one."""
+        return self.autoreset(self.step(state, action), params)
+
+    def autoreset(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
+        """Where `state.done`, the next episode's first state; `final_obs` keeps the last observation.
 
         Reward and flags stay those of the finished step. The new episode draws a new reference and new
         randomised parameters (from `params`, default the env's) from the state's key; in "persistent"
         mode the dynamics state carries over unless it left its soft limits. Without randomisation and
         `params`, it keeps the state's params, so a vmapped batch may share one `EnvParams`.
         """
-        stepped = self.step(state, action)
-        fresh = self.next_episode(stepped, params)
-        fresh = fresh.replace(
-            reward=stepped.reward,
-            terminated=stepped.terminated,
-            truncated=stepped.truncated,
-            final_obs=stepped.obs,
+        fresh = self.next_episode(state, params).replace(
+            reward=state.reward,
+            terminated=state.terminated,
+            truncated=state.truncated,
+            final_obs=state.obs,
         )
-        pick = lambda new, old: jnp.where(stepped.done, new, old)  # noqa: E731
+        pick = lambda new, old: jnp.where(state.done, new, old)  # noqa: E731
         if params is not None or self.config.randomizes_params:
-            return jax.tree.map(pick, fresh, stepped)
-        merged = jax.tree.map(pick, fresh.replace(params=None), stepped.replace(params=None))
-        return merged.replace(params=stepped.params)
+            return jax.tree.map(pick, fresh, state)
+        merged = jax.tree.map(pick, fresh.replace(params=None), state.replace(params=None))
+        return merged.replace(params=state.params)
 
     def next_episode(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
         """The first state of the episode after `state`, honouring `reset_mode`."""

@@ -224,24 +224,17 @@ class BatchedCore:
     def step_next_reset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Next-step autoreset: envs whose last step ended start their next episode and ignore the action.
 
-        The reset branch only runs on the calls where some env needs it.
+        Callers use `step` instead on the calls where no env's last step ended (known from its outputs).
         """
         state = self.codec.unpack(words)
         stepped = jax.vmap(self.env.step)(state, actions)
-        restart = lambda: _select(state.done, jax.vmap(self.env.next_episode)(state), stepped)  # noqa: E731
-        state = jax.lax.cond(jnp.any(state.done), restart, lambda: stepped)
+        state = _select(state.done, jax.vmap(self.env.next_episode)(state), stepped)
         return self.codec.pack(state), env_outputs(state, self.fields)
 
     @functools.partial(jax.jit, static_argnums=0)
-    def step_same_reset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Same-step autoreset (the core's `step_autoreset`): `final_obs` keeps the last observation.
-
-        The autoreset branch (which steps again) only runs on the calls where some episode ended.
-        """
-        state = self.codec.unpack(words)
-        stepped = jax.vmap(self.env.step)(state, actions)
-        restart = lambda: jax.vmap(self.env.step_autoreset)(state, actions)  # noqa: E731
-        state = jax.lax.cond(jnp.any(stepped.done), restart, lambda: stepped)
+    def step_autoreset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Same-step autoreset (the core's `step_autoreset`): `final_obs` keeps the last observation."""
+        state = jax.vmap(self.env.step_autoreset)(self.codec.unpack(words), actions)
         return self.codec.pack(state), env_outputs(state, self.fields)
 
     @functools.partial(jax.jit, static_argnums=0)
@@ -390,6 +383,7 @@ class QuadSimVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
+        self._ended = np.zeros(self.num_envs, bool)  # which envs' last step ended an episode
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env; `reset_mask` in options."""
@@ -405,6 +399,7 @@ class QuadSimVectorEnv(VectorEnv):
         words = self._core.empty(self.num_envs) if self._words is None else self._words
         self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
         out = self._core.host(outputs)
+        self._ended = (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
         return out["obs"].astype(np.float32), self._infos(out)
 
     def step(self, actions):
@@ -414,8 +409,10 @@ class QuadSimVectorEnv(VectorEnv):
         actions = np.asarray(actions, dtype=self._core.dtype)
         if actions.shape != (self.num_envs, ACTION_SIZE):
             raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_SIZE}); got {actions.shape}")
-        self._words, outputs = self._core.step_next_reset(self._words, actions)
+        restart = self._core.step_next_reset if self._ended.any() else self._core.step
+        self._words, outputs = restart(self._words, actions)
         out = self._core.host(outputs)
+        self._ended = (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
         return (
             out["obs"].astype(np.float32),
             out["reward"][:, 0].astype(np.float64),

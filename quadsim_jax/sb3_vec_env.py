@@ -84,7 +84,7 @@ class QuadSimVecEnv(VecEnv):
         """Steps every env in one call; ended episodes restart in the same step."""
         if self._words is None or self._actions is None:
             raise RuntimeError("call reset() and step_async() before step_wait()")
-        self._words, outputs = self._core.step_same_reset(self._words, self._actions)
+        self._words, outputs = self._core.step_autoreset(self._words, self._actions)
         self._actions = None
         out = self._core.host(outputs)
         terminated, truncated = out["terminated"][:, 0] > 0, out["truncated"][:, 0] > 0
