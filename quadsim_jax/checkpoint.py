@@ -25,7 +25,6 @@ _NETWORK_MODULES = {
     "sac": "brax.training.agents.sac.networks",
     "apg": "brax.training.agents.apg.networks",
 }
-_INFERENCE_MODULES = {**_NETWORK_MODULES, "ppo": "brax.training.agents.ppo.networks"}
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
 
 
@@ -95,7 +94,7 @@ def load_config(path: str | pathlib.Path) -> dict[str, Any]:
 
 def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
     """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
-    module = quiet_import(_INFERENCE_MODULES[algo])
+    module = quiet_import(_NETWORK_MODULES[algo])
     return module.make_inference_fn(networks)(tuple(params[:2]), deterministic=deterministic)
 
 

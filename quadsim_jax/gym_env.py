@@ -205,20 +205,20 @@ class BatchedCore:
         """Fresh episodes keyed by `PRNGKey(seed)` where `mask`; the others keep their state."""
         fresh = jax.vmap(self.env.reset)(jax.vmap(jax.random.PRNGKey)(seeds))
         state = _select(mask, fresh, self.codec.unpack(words))
-        return self.codec.pack(state), env_outputs(state, self.fields)
+        return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
     def next_episode(self, words: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The core's next episode from each state's own key where `mask`."""
         state = self.codec.unpack(words)
         state = _select(mask, jax.vmap(self.env.next_episode)(state), state)
-        return self.codec.pack(state), env_outputs(state, self.fields)
+        return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
     def step(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
         """One step of every env; no reset."""
         state = jax.vmap(self.env.step)(self.codec.unpack(words), actions)
-        return self.codec.pack(state), env_outputs(state, self.fields)
+        return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
     def step_next_reset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -229,12 +229,15 @@ class BatchedCore:
         state = self.codec.unpack(words)
         stepped = jax.vmap(self.env.step)(state, actions)
         state = _select(state.done, jax.vmap(self.env.next_episode)(state), stepped)
-        return self.codec.pack(state), env_outputs(state, self.fields)
+        return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
     def step_autoreset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Same-step autoreset (the core's `step_autoreset`): `final_obs` keeps the last observation."""
         state = jax.vmap(self.env.step_autoreset)(self.codec.unpack(words), actions)
+        return self._result(state)
+
+    def _result(self, state: EnvState) -> tuple[jax.Array, jax.Array]:
         return self.codec.pack(state), env_outputs(state, self.fields)
 
     @functools.partial(jax.jit, static_argnums=0)
@@ -246,6 +249,11 @@ class BatchedCore:
         """One transfer of `outputs`, split into NumPy views per field."""
         array = np.array(outputs)
         return {name: array[..., s] for name, s in self.slices.items()}
+
+
+def _ended(out: dict[str, np.ndarray]) -> np.ndarray:
+    """(num_envs,) bool: whose step just ended an episode, from host outputs."""
+    return (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
 
 
 def _select(mask: jax.Array, new: EnvState, old: EnvState) -> EnvState:
@@ -399,7 +407,7 @@ class QuadSimVectorEnv(VectorEnv):
         words = self._core.empty(self.num_envs) if self._words is None else self._words
         self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
         out = self._core.host(outputs)
-        self._ended = (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
+        self._ended = _ended(out)
         return out["obs"].astype(np.float32), self._infos(out)
 
     def step(self, actions):
@@ -412,7 +420,7 @@ class QuadSimVectorEnv(VectorEnv):
         restart = self._core.step_next_reset if self._ended.any() else self._core.step
         self._words, outputs = restart(self._words, actions)
         out = self._core.host(outputs)
-        self._ended = (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
+        self._ended = _ended(out)
         return (
             out["obs"].astype(np.float32),
             out["reward"][:, 0].astype(np.float64),

@@ -31,6 +31,7 @@ _networks = quiet_import("brax.training.networks")
 _types = quiet_import("brax.training.types")
 
 AXES = 3
+make_inference_fn = _ppo_networks.make_inference_fn  # the inference is brax's: only the policy network differs
 
 
 class PerAxisMLP(linen.Module):
