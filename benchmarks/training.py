@@ -14,15 +14,22 @@ ALGORITHMS = ("ppo", "sac", "apg")
 QUICK_ARGS = ("--num-timesteps", "4096", "--num-envs", "32", "--num-evals", "2")
 
 
-def measure(algo: str, extra_args: tuple[str, ...] = (), timeout: float = 900.0) -> dict[str, Any]:
+def measure(
+    algo: str, extra_args: tuple[str, ...] = (), cache: str | None = None, timeout: float = 900.0
+) -> dict[str, Any]:
     """One training run: wall seconds (compile included), steps/s after compilation, paper-test reward.
 
-    Steps/s after compilation is the env steps between the second and the last progress line over the
-    seconds between them: the first line comes before training, the second after the training step compiled.
+    The run compiles from scratch (an empty compilation cache of its own) unless `cache` names a folder an
+    earlier run filled. Steps/s after compilation is the env steps between the second and the last progress
+    line over the seconds between them: the first line comes before training, the second after the training
+    step compiled.
     """
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / algo
-        cmd = [sys.executable, "-m", "train", algo, "--out", str(out), *extra_args]
+        cache_was_filled = cache is not None and any(pathlib.Path(cache).glob("*"))
+        cache = cache or str(pathlib.Path(tmp) / "compilation-cache")
+        cmd = [sys.executable, "-m", "train", algo, "--out", str(out), "--compilation-cache", cache]
+        cmd += list(extra_args)
         start = time.perf_counter()
         subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=True)
         command_s = time.perf_counter() - start
@@ -34,6 +41,7 @@ def measure(algo: str, extra_args: tuple[str, ...] = (), timeout: float = 900.0)
     return {
         "algo": algo,
         "args": list(extra_args),
+        "warm_cache": cache_was_filled,
         "num_timesteps": config["hyperparameters"]["num_timesteps"],
         "num_envs": config["hyperparameters"]["num_envs"],
         "train_wall_s": metrics["train_wall_s"][0],
@@ -56,14 +64,22 @@ def sweep(quick: bool = False, algorithms=None, log=print) -> dict[str, Any]:
     the CLI tests run the others)."""
     algorithms = (("ppo",) if quick else ALGORITHMS) if algorithms is None else algorithms
     rows = []
-    for algo in algorithms:
-        rows.append(measure(algo, QUICK_ARGS if quick else ()))
-        row = rows[-1]
-        steady = row["steps_per_s_after_compile"]
-        log(
-            f"train {algo}: {row['num_timesteps']:,d} steps in {row['train_wall_s']:.1f} s "
-            f"({row['steps_per_s_overall']:,.0f} steps/s overall"
-            + (f", {steady:,.0f} after compile" if steady else "")
-            + f"), paper test {row['paper_test']['total_reward']:.3f}"
-        )
+    with tempfile.TemporaryDirectory() as shared:
+        runs = [(algo, None) for algo in algorithms]
+        if not quick and "ppo" in algorithms:  # PPO again on the cache its first run filled: a rerun's time
+            runs = [("ppo", shared), ("ppo", shared)] + [run for run in runs if run[0] != "ppo"]
+        for algo, cache in runs:
+            rows.append(measure(algo, QUICK_ARGS if quick else (), cache=cache))
+            _log_row(rows[-1], log)
     return {"rows": rows}
+
+
+def _log_row(row: dict[str, Any], log) -> None:
+    algo = row["algo"] + (" (warm compilation cache)" if row["warm_cache"] else "")
+    steady = row["steps_per_s_after_compile"]
+    log(
+        f"train {algo}: {row['num_timesteps']:,d} steps in {row['train_wall_s']:.1f} s "
+        f"({row['steps_per_s_overall']:,.0f} steps/s overall"
+        + (f", {steady:,.0f} after compile" if steady else "")
+        + f"), paper test {row['paper_test']['total_reward']:.3f}"
+    )

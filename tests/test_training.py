@@ -51,7 +51,7 @@ def _random_policy_reward() -> float:
 @pytest.mark.slow
 def test_short_ppo_run_learns(tmp_path):
     """300 k steps of PPO (brax rounds up to 409 600) must at least halve the cost of doing nothing and beat
-    random actions by as much (the default scored -1.02 and -2.03 there, seeds 0 and 1).
+    random actions by as much (the default scored -4.39 and -5.26 there, seeds 0 and 1).
 
     Doing nothing costs about -16.4 on the paper's test (closed form); random actions do no better. A
     controller that reaches the reference in about a second (the yaw axis needs ~0.7 s at full torque) scores

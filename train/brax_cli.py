@@ -56,7 +56,7 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
         "clipping_epsilon": (0.3, "PPO ratio clipping"),
         "gae_lambda": (0.95, "GAE lambda"),
         "max_grad_norm": (1.0, "global gradient-norm clip (0: off); keeps lr 3e-3 stable"),
-        "policy_hidden_layer_sizes": ((64, 64), "policy MLP hidden sizes"),
+        "policy_hidden_layer_sizes": ((32,), "policy MLP hidden sizes (per axis: a law of two errors)"),
         "value_hidden_layer_sizes": ((64, 64), "value MLP hidden sizes"),
         "distribution": ("tanh_normal", f"policy action distribution, one of {DISTRIBUTIONS}"),
         "odd_policy": (True, "policy(-obs) = -policy(obs): no torque at zero error, so no steady-state offset"),
@@ -86,6 +86,8 @@ ALGO_OVERRIDES: dict[str, dict[str, Any]] = {
     # PPO: lr 3e-3 with a gradient clip of 1 learnt fastest and most reliably of the settings tried (issue 3);
     # discount 0.99 looks ~2 s ahead, past a ~1 s settling (0.98 left a steady-state error, 0.995 did not learn).
     # Reward scaling 10 (the normalised cost is ~1e-3 per step) with the odd per-axis policy met the quality goals.
+    # The policy's one hidden layer of 32: training time goes with its width (the odd per-axis policy runs six
+    # rows per observation); (64, 64) took 120-155 s for 2 M steps, (64,) 75 s, (32,) 56 s, with similar results.
     "ppo": {"learning_rate": 3e-3, "discounting": 0.99, "reward_scaling": 10.0},
     "sac": {"num_timesteps": 500_000, "num_envs": 128, "learning_rate": 1e-3, "activation": "relu"},
     "apg": {"num_timesteps": 1_000_000, "num_envs": 64, "learning_rate": 1e-3, "activation": "elu"},
@@ -97,7 +99,15 @@ NETWORK_FLAGS = {
     "apg": ("hidden_layer_sizes",),
 }
 
-RUN_FLAGS = ("seed", "seeds", "out", "resume", "eval_episodes")
+RUN_FLAGS = ("seed", "seeds", "out", "resume", "eval_episodes", "compilation_cache")
+
+
+def default_compilation_cache() -> str:
+    """`$JAX_COMPILATION_CACHE_DIR` if set, else `$XDG_CACHE_HOME/quadsim_jax/jax` (`~/.cache/...`)."""
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "quadsim_jax", "jax")
 
 
 def defaults(algo: str) -> dict[str, Any]:
@@ -119,6 +129,11 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="results folder (default runs/<algo>-<timestamp>)")
     run.add_argument("--resume", default=None, help="checkpoint folder to start from (ppo, sac)")
     run.add_argument("--eval-episodes", type=int, default=0, help="also run the robust test with this many episodes")
+    run.add_argument(
+        "--compilation-cache",
+        default=default_compilation_cache(),
+        help="folder of JAX's persistent compilation cache ('' turns it off): a rerun skips most compilation",
+    )
     values = defaults(algo)
     hyper = parser.add_argument_group(f"{algo} hyperparameters")
     for name, (_, help_text) in {**COMMON, **ALGO_FLAGS[algo]}.items():
@@ -189,6 +204,7 @@ def resolve(algo: str, args: argparse.Namespace) -> dict[str, Any]:
         "seeds": values["seeds"],
         "resume": values["resume"],
         "eval_episodes": values["eval_episodes"],
+        "compilation_cache": values["compilation_cache"],
         "devices": devices,
         "versions": _versions(),
     }
@@ -454,6 +470,10 @@ def main(command: str, argv: list[str] | None = None) -> int:
     out = pathlib.Path(args.out or os.path.join("runs", f"{command}-{stamp}")).absolute()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(config, indent=2))
+    if config["compilation_cache"]:
+        # brax compiles its training epoch a second time on the epoch's own outputs (same program, inputs typed
+        # differently): the cache turns that ~5 s recompilation, and a rerun's compilation, into a lookup.
+        jax.config.update("jax_compilation_cache_dir", config["compilation_cache"])
     start = time.perf_counter()
     run(command, config, out)
     print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
