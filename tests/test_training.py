@@ -138,9 +138,11 @@ def test_bad_settings_are_rejected(capsys):
 
 @pytest.mark.slow
 def test_two_forced_host_devices(tmp_path):
-    """brax's pmap path on two CPU devices (XLA_FLAGS must be set before jax starts: a subprocess)."""
+    """`python -m train ppo` trains on two host CPU devices through brax's pmap path by default (the flag
+    must reach XLA before jax starts: a subprocess, with no device count of its own in XLA_FLAGS)."""
     out = tmp_path / "pmap"
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["JAX_PLATFORMS"] = "cpu"
     args = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4", "--out", str(out)]
     result = subprocess.run(
         [sys.executable, "-m", "train", "ppo", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=900

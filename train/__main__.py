@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+# PPO on a CPU trains on two host devices, one per core, through brax's pmap path: 2 M steps took 47-50 s
+# against 56-62 s on one device (benchmarks/RESULTS.md). A fixed count, not the core count, so a seed gives the
+# same run on any CPU; `--max-devices-per-host 1` or a count in XLA_FLAGS overrides it. XLA reads the flag
+# when its CPU backend starts, so it is set here, before any JAX import.
+CPU_DEVICES = {"ppo": 2}
+HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
 
 COMMANDS = {
     "ppo": ("train.brax_cli", "Brax PPO on the vectorised env, then the paper's evaluation"),
@@ -30,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     if command not in COMMANDS:
         print(f"unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    if command in CPU_DEVICES and HOST_DEVICE_FLAG not in os.environ.get("XLA_FLAGS", ""):
+        flags = f"{os.environ.get('XLA_FLAGS', '')} {HOST_DEVICE_FLAG}={CPU_DEVICES[command]}"
+        os.environ["XLA_FLAGS"] = flags.strip()
     module = importlib.import_module(COMMANDS[command][0])
     return int(module.main(command, rest) or 0)
 
