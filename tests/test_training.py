@@ -143,12 +143,16 @@ def test_two_forced_host_devices(tmp_path):
     out = tmp_path / "pmap"
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env["JAX_PLATFORMS"] = "cpu"
+    cache = tmp_path / "compilation-cache"
     args = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4", "--out", str(out)]
+    args += ["--compilation-cache", str(cache)]
     result = subprocess.run(
         [sys.executable, "-m", "train", "ppo", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=900
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "2 device(s)" in result.stdout
     assert "Failed to import warp" not in result.stdout + result.stderr
-    assert json.loads((out / "config.json").read_text())["devices"] == 2
+    config = json.loads((out / "config.json").read_text())
+    assert config["devices"] == 2 and config["compilation_cache"] == str(cache)
+    assert list(cache.glob("jit_*-cache")), "the training epoch's executable should be in the cache"
     _check_run_folder(out, "ppo")
