@@ -134,6 +134,8 @@ def test_bad_settings_are_rejected(capsys):
     assert "resume" in capsys.readouterr().err
     assert brax_cli.main("ppo", ["--integrator", "leapfrog"]) == 2
     assert "integrator" in capsys.readouterr().err
+    assert brax_cli.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2
+    assert "learning_rate_schedule must be one of" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ from train import ppo_seeds
 ALGORITHMS = ("ppo", "sac", "apg")
 ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
+LR_SCHEDULES = ("NONE", "ADAPTIVE_KL")  # brax's ppo_optimizer.LRSchedule
 
 # Termination carries no penalty and every reward is negative, so a soft-limit termination would teach the
 # agent to spin up and end its episodes early: training envs run their full time instead.
@@ -56,6 +57,9 @@ ALGO_FLAGS: dict[str, dict[str, tuple[Any, str]]] = {
         "clipping_epsilon": (0.3, "PPO ratio clipping"),
         "gae_lambda": (0.95, "GAE lambda"),
         "max_grad_norm": (1.0, "global gradient-norm clip (0: off); keeps lr 3e-3 stable"),
+        "learning_rate_schedule": ("NONE", "NONE, or ADAPTIVE_KL: brax adapts the lr toward desired_kl "
+                                   "(with these defaults it stalled learning at -8)"),
+        "desired_kl": (0.01, "target KL per update for the ADAPTIVE_KL schedule"),
         "policy_hidden_layer_sizes": ((32,), "policy MLP hidden sizes (per axis: a law of two errors)"),
         "value_hidden_layer_sizes": ((64, 64), "value MLP hidden sizes"),
         "distribution": ("tanh_normal", f"policy action distribution, one of {DISTRIBUTIONS}"),
@@ -171,6 +175,10 @@ def resolve(algo: str, args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"{name} must be positive layer sizes; got {hyper[name]}")
     if algo == "ppo" and hyper["distribution"] not in DISTRIBUTIONS:
         raise ValueError(f"distribution must be one of {DISTRIBUTIONS}; got {hyper['distribution']!r}")
+    if algo == "ppo" and hyper["learning_rate_schedule"] not in LR_SCHEDULES:
+        raise ValueError(f"learning_rate_schedule must be one of {LR_SCHEDULES}; got {hyper['learning_rate_schedule']!r}")
+    if algo == "ppo" and hyper["desired_kl"] <= 0:
+        raise ValueError(f"desired_kl must be positive; got {hyper['desired_kl']}")
     if hyper["activation"] not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {ACTIVATIONS}; got {hyper['activation']!r}")
     for name in ("num_timesteps", "num_envs", "num_evals", "num_eval_envs"):
@@ -235,7 +243,8 @@ def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
 # Hyperparameters handed to brax's trainers under their own names.
 _SHARED_TRAINER_FLAGS = ("num_timesteps", "discounting", "reward_scaling", "batch_size")
 PPO_TRAINER_FLAGS = _SHARED_TRAINER_FLAGS + (
-    "unroll_length", "num_minibatches", "num_updates_per_batch", "entropy_cost", "clipping_epsilon", "gae_lambda"
+    "unroll_length", "num_minibatches", "num_updates_per_batch", "entropy_cost", "clipping_epsilon", "gae_lambda",
+    "learning_rate_schedule", "desired_kl",
 )
 SAC_TRAINER_FLAGS = _SHARED_TRAINER_FLAGS + ("grad_updates_per_step", "tau", "min_replay_size", "max_replay_size")
 
