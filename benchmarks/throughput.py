@@ -11,6 +11,7 @@ import numpy as np
 import quadsim_jax
 from benchmarks.timing import best_seconds, compile_seconds
 from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX
+from quadsim_jax.rollout import chunked
 
 VARIANTS: dict[str, dict[str, bool]] = {
     "nonlinear_deterministic": {"nonlinear": True, "stochastic": False},
@@ -39,15 +40,29 @@ def batched_states(env: quadsim_jax.QuadSimEnv, key: jax.Array, batch: int, shar
     return states, axes
 
 
-def rollout_fn(env: quadsim_jax.QuadSimEnv, axes, num_steps: int, autoreset: bool = False):
-    """state -> state after `num_steps` vmapped env steps under `pd_policy`, as one `lax.scan`."""
+def rollout_fn(
+    env: quadsim_jax.QuadSimEnv, axes, num_steps: int, autoreset: bool = False, chunk_size: int | None = None
+):
+    """state -> state after `num_steps` vmapped env steps under `pd_policy`, as one `lax.scan`.
+
+    With `chunk_size`, the scan runs over `chunk_size` envs at a time (`quadsim_jax.rollout.chunked`).
+    """
     step = env.step_autoreset if autoreset else env.step
     vstep = jax.vmap(lambda s: step(s, pd_policy(s.obs)), in_axes=(axes,), out_axes=axes)
 
     def run(states):
         return jax.lax.scan(lambda s, _: (vstep(s), None), states, None, length=num_steps)[0]
 
-    return run
+    if chunk_size is None:
+        return run
+    if axes.params is not None:
+        return lambda states: chunked(run, states, chunk_size)
+
+    def run_shared(states):
+        per_env = lambda s: run(s.replace(params=states.params)).replace(params=None)  # noqa: E731
+        return chunked(per_env, states.replace(params=None), chunk_size).replace(params=states.params)
+
+    return run_shared
 
 
 def single_rollout_fn(env: quadsim_jax.QuadSimEnv, num_steps: int, autoreset: bool = False):

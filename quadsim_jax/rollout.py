@@ -83,10 +83,38 @@ def rollout(
     return trajectory, final
 
 
-@functools.partial(jax.jit, static_argnames=("policy", "num_envs", "num_steps"))
+@functools.partial(jax.jit, static_argnames=("policy", "num_envs", "num_steps", "chunk_size"))
 def batched_rollout(
-    env: QuadSimEnv, policy: Policy, key: jax.Array, num_envs: int, num_steps: int | None = None
+    env: QuadSimEnv,
+    policy: Policy,
+    key: jax.Array,
+    num_envs: int,
+    num_steps: int | None = None,
+    chunk_size: int | None = None,
 ) -> tuple[Trajectory, EnvState]:
-    """`rollout` over `num_envs` independent envs, one key each, in a single jitted call."""
+    """`rollout` over `num_envs` independent envs, one key each, in a single jitted call.
+
+    With `chunk_size`, the envs run `chunk_size` at a time (`lax.map`), each chunk's whole rollout before the
+    next: on a CPU, a chunk of a few thousand envs keeps its arrays in cache. Same results either way.
+    """
     keys = jax.random.split(key, num_envs)
-    return jax.vmap(lambda k: rollout(env, policy, k, num_steps))(keys)
+    batch = jax.vmap(lambda k: rollout(env, policy, k, num_steps))
+    if chunk_size is None or chunk_size >= num_envs:
+        return batch(keys)
+    return chunked(batch, keys, chunk_size)
+
+
+def chunked(fn: Callable[[Any], Any], xs: Any, chunk_size: int) -> Any:
+    """`fn(xs)` for a batched `fn`, run on `chunk_size` rows of `xs` at a time (`lax.map`) plus the remainder.
+
+    Like `lax.map(..., batch_size=...)`, which cannot reshape zero-size leaves back (an `EnvState` without
+    action delay holds a (0, 3) queue).
+    """
+    n = jax.tree.leaves(xs)[0].shape[0]
+    full = n // chunk_size * chunk_size
+    rows = jax.tree.map(lambda x: x[:full].reshape((full // chunk_size, chunk_size) + x.shape[1:]), xs)
+    out = jax.tree.map(lambda y: y.reshape((full,) + y.shape[2:]), jax.lax.map(fn, rows))
+    if full == n:
+        return out
+    rest = fn(jax.tree.map(lambda x: x[full:], xs))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out, rest)

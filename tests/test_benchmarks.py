@@ -22,7 +22,8 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     assert {r["variant"] for r in rows} == {"nonlinear_deterministic", "nonlinear_stochastic", "linear_deterministic", "linear_stochastic"}
     assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
     assert results["paper_baseline"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
-    assert [r["devices"] for r in results["sharding"]["rows"]] == [1, 2]
+    sharded = results["sharding"]["rows"]
+    assert [(r["devices"], r["chunk_size"]) for r in sharded] == [(1, None), (2, None), (2, 16)]
     (ppo,) = results["training"]["rows"]
     assert ppo["algo"] == "ppo" and ppo["num_timesteps"] == 4096 and ppo["train_wall_s"] > 0
 

@@ -214,6 +214,22 @@ def test_vmapped_batch_equals_single_env_element_by_element():
             np.testing.assert_allclose(np.asarray(leaf_b[i]), np.asarray(leaf_s), rtol=1e-6, atol=1e-6)
 
 
+def test_chunked_batched_rollout_equals_the_single_env_rollouts():
+    """`batched_rollout` in chunks (with a remainder chunk) gives the whole batch's and each env's own
+    `rollout` (to float32 rounding: 20 noisy steps compiled for different batch shapes)."""
+    env = quadsim_jax.make(stochastic=True)
+    policy = quadsim_jax.stateless(lambda obs: jnp.clip(2.0 * obs[::2] + 0.1 * obs[1::2], -1.0, 1.0))
+    key = jax.random.key(3)
+    chunked, final = quadsim_jax.batched_rollout(env, policy, key, num_envs=7, num_steps=20, chunk_size=3)
+    whole, _ = quadsim_jax.batched_rollout(env, policy, key, num_envs=7, num_steps=20)
+    assert chunked.x.shape == (7, 21, 6) and final.x.shape == (7, 6) and final.action_queue.shape == (7, 0, 3)
+    np.testing.assert_allclose(np.asarray(chunked.x), np.asarray(whole.x), rtol=1e-5, atol=1e-5)
+    for i, k in enumerate(jax.random.split(key, 7)):
+        single, _ = jax.jit(lambda k: quadsim_jax.rollout(env, policy, k, 20))(k)
+        np.testing.assert_allclose(np.asarray(chunked.x[i]), np.asarray(single.x), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(chunked.reward[i]), np.asarray(single.reward), rtol=1e-5, atol=1e-8)
+
+
 def test_no_retrace_across_steps():
     env = quadsim_jax.make(stochastic=True)
 
