@@ -70,14 +70,25 @@ def pd_action(obs: np.ndarray) -> np.ndarray:
     return np.clip(KP * obs[list(ANGLE_INDEX)] + KD * obs[list(RATE_INDEX)], -1.0, 1.0)
 
 
-def measure(num_steps: int = 500, nonlinear: bool = True) -> dict[str, Any]:
-    """Env steps per second of the paper-style env under the PD policy, resetting at episode ends."""
+def measure(num_steps: int = 500, nonlinear: bool = True, repeats: int = 3) -> dict[str, Any]:
+    """Env steps per second of the paper-style env under the PD policy, resetting at episode ends: the best of
+    `repeats` timed runs of `num_steps`, as the JAX rows take their best repetition."""
     env = PaperStyleEnv(nonlinear=nonlinear)
     obs = env.reset()
-    start = time.perf_counter()
-    for _ in range(num_steps):
-        obs, _, terminated, truncated = env.step(pd_action(obs))
-        if terminated or truncated:
-            obs = env.reset()
-    seconds = time.perf_counter() - start
-    return {"nonlinear": nonlinear, "num_steps": num_steps, "seconds": seconds, "steps_per_s": num_steps / seconds}
+    runs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(num_steps):
+            obs, _, terminated, truncated = env.step(pd_action(obs))
+            if terminated or truncated:
+                obs = env.reset()
+        runs.append(time.perf_counter() - start)
+    seconds = min(runs)
+    return {
+        "nonlinear": nonlinear,
+        "num_steps": num_steps,
+        "repeats": repeats,
+        "seconds": seconds,
+        "seconds_each": runs,
+        "steps_per_s": num_steps / seconds,
+    }
