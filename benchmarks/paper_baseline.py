@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -10,6 +9,7 @@ from scipy.integrate import solve_ivp
 
 from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, make_params
 from benchmarks.throughput import KD, KP
+from benchmarks.timing import best_seconds
 
 
 class PaperStyleEnv:
@@ -70,25 +70,19 @@ def pd_action(obs: np.ndarray) -> np.ndarray:
     return np.clip(KP * obs[list(ANGLE_INDEX)] + KD * obs[list(RATE_INDEX)], -1.0, 1.0)
 
 
-def measure(num_steps: int = 500, nonlinear: bool = True, repeats: int = 3) -> dict[str, Any]:
-    """Env steps per second of the paper-style env under the PD policy, resetting at episode ends: the best of
-    `repeats` timed runs of `num_steps`, as the JAX rows take their best repetition."""
+def measure(num_steps: int = 500, nonlinear: bool = True, min_total: float = 0.3) -> dict[str, Any]:
+    """Env steps per second of the paper-style env under the PD policy, resetting at episode ends: the best
+    `num_steps` run of those `timing.best_seconds` repeats (after a warm one), as for the JAX rows."""
     env = PaperStyleEnv(nonlinear=nonlinear)
     obs = env.reset()
-    runs = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+
+    def run() -> None:
+        nonlocal obs
         for _ in range(num_steps):
             obs, _, terminated, truncated = env.step(pd_action(obs))
             if terminated or truncated:
                 obs = env.reset()
-        runs.append(time.perf_counter() - start)
-    seconds = min(runs)
-    return {
-        "nonlinear": nonlinear,
-        "num_steps": num_steps,
-        "repeats": repeats,
-        "seconds": seconds,
-        "seconds_each": runs,
-        "steps_per_s": num_steps / seconds,
-    }
+
+    seconds, reps = best_seconds(run, min_total=min_total)
+    steps_per_s = num_steps / seconds
+    return {"nonlinear": nonlinear, "num_steps": num_steps, "reps": reps, "seconds": seconds, "steps_per_s": steps_per_s}

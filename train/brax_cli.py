@@ -103,8 +103,6 @@ NETWORK_FLAGS = {
     "apg": ("hidden_layer_sizes",),
 }
 
-RUN_FLAGS = ("seed", "seeds", "out", "resume", "eval_episodes", "compilation_cache")
-
 
 def default_compilation_cache() -> str:
     """`$JAX_COMPILATION_CACHE_DIR` if set, else `$XDG_CACHE_HOME/quadsim_jax/jax` (`~/.cache/...`)."""
