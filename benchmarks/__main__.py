@@ -23,7 +23,11 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
     from benchmarks.machine_info import machine
     from quadsim_jax.config import EnvConfig
 
-    results: dict[str, Any] = {"quick": quick, "machine": machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    results: dict[str, Any] = {
+        "quick": quick,
+        "machine": machine(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     if "paper_baseline" not in skip:
         for key, _, vectorized, label in PEERS:
             results[key] = paper_baseline.measure(50 if quick else 500, vectorized=vectorized)
@@ -36,13 +40,22 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
         results["roofline"] = {"matmul": peak}
         if "throughput" in results:
             best = max(
-                (r for r in results["throughput"]["rows"] if r["variant"] == "nonlinear_deterministic" and r["shared_params"] and not r["autoreset"]),
+                (
+                    r
+                    for r in results["throughput"]["rows"]
+                    if r["variant"] == "nonlinear_deterministic" and r["shared_params"] and not r["autoreset"]
+                ),
                 key=lambda r: r["steps_per_s"],
             )
-            results["roofline"].update(best_batch=best["batch"], **roofline.roofline(best["steps_per_s"], peak["gflops"], EnvConfig()))
-            log(f"roofline: {results['roofline']['achieved_gflops']:.1f} GFLOP/s = {100 * results['roofline']['fraction']:.1f} % of peak")
+            results["roofline"].update(
+                best_batch=best["batch"], **roofline.roofline(best["steps_per_s"], peak["gflops"], EnvConfig())
+            )
+            achieved, fraction = results["roofline"]["achieved_gflops"], results["roofline"]["fraction"]
+            log(f"roofline: {achieved:.1f} GFLOP/s = {100 * fraction:.1f} % of peak")
     if "throughput" in results and "paper_baseline" in results:
-        rows = [r for r in results["throughput"]["rows"] if r["variant"] == "nonlinear_deterministic" and not r["autoreset"]]
+        rows = [
+            r for r in results["throughput"]["rows"] if r["variant"] == "nonlinear_deterministic" and not r["autoreset"]
+        ]
         best, one = max(r["steps_per_s"] for r in rows), max(r["steps_per_s"] for r in rows if r["batch"] == 1)
         for name, peer in _peers(results):
             results[name] = {"best_batch": best / peer, "one_env": one / peer}

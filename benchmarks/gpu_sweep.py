@@ -24,7 +24,9 @@ def run(batch_sizes, quick: bool, log=print) -> dict[str, Any]:
     from benchmarks.machine_info import machine
 
     devices = jax.devices()
-    options = {"target_env_steps": 20_000, "max_steps": 100, "min_total": 0.0} if quick else {"target_env_steps": 50_000_000}
+    options = (
+        {"target_env_steps": 20_000, "max_steps": 100, "min_total": 0.0} if quick else {"target_env_steps": 50_000_000}
+    )
     rows = []
     for variant in ("nonlinear_deterministic", "nonlinear_stochastic"):
         for batch in batch_sizes:

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, make_params
 from benchmarks.throughput import KD, KP
 from benchmarks.timing import best_seconds
+from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX, EnvConfig, make_params
 
 
 class PaperStyleEnv:
@@ -61,7 +61,11 @@ class PaperStyleEnv:
         ixx, iyy, izz = self.inertia
         if not self.nonlinear:
             return u[0] / ixx, u[1] / iyy, u[2] / izz
-        return ((iyy - izz) * q * r + u[0]) / ixx, ((izz - ixx) * p * r + u[1]) / iyy, ((ixx - iyy) * p * q + u[2]) / izz
+        return (
+            ((iyy - izz) * q * r + u[0]) / ixx,
+            ((izz - ixx) * p * r + u[1]) / iyy,
+            ((ixx - iyy) * p * q + u[2]) / izz,
+        )
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         """One 50 Hz step: obs, reward, terminated, truncated."""
@@ -70,7 +74,9 @@ class PaperStyleEnv:
             field, args = self.xdot_columns, tuple(u)
         else:
             field, args = self.xdot, (u,)
-        sol = solve_ivp(field, (0.0, self.dt), self.x, method="RK45", max_step=self.max_step, args=args, vectorized=self.vectorized)
+        sol = solve_ivp(
+            field, (0.0, self.dt), self.x, method="RK45", max_step=self.max_step, args=args, vectorized=self.vectorized
+        )
         self.x = self._wrap(sol.y[:, -1])
         self.t += 1
         e = self._wrap(self.reference - self.x)
@@ -90,7 +96,9 @@ def pd_action(obs: np.ndarray) -> np.ndarray:
     return np.clip(KP * obs[list(ANGLE_INDEX)] + KD * obs[list(RATE_INDEX)], -1.0, 1.0)
 
 
-def measure(num_steps: int = 500, nonlinear: bool = True, vectorized: bool = True, min_total: float = 0.3) -> dict[str, Any]:
+def measure(
+    num_steps: int = 500, nonlinear: bool = True, vectorized: bool = True, min_total: float = 0.3
+) -> dict[str, Any]:
     """Env steps per second of the paper-style env under the PD policy, resetting at episode ends: the best
     `num_steps` run of those `timing.best_seconds` repeats (after a warm one), as for the JAX rows."""
     env = PaperStyleEnv(nonlinear=nonlinear, vectorized=vectorized)

@@ -17,7 +17,9 @@ def plot_throughput(results: dict[str, Any], path: pathlib.Path) -> pathlib.Path
     rows = [r for r in results["throughput"]["rows"] if r["shared_params"] and not r["autoreset"]]
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["batch"])
-        ax.plot([r["batch"] for r in mine], [r["steps_per_s"] for r in mine], marker="o", label=variant.replace("_", " "))
+        ax.plot(
+            [r["batch"] for r in mine], [r["steps_per_s"] for r in mine], marker="o", label=variant.replace("_", " ")
+        )
     if "paper_baseline" in results:
         ax.axhline(results["paper_baseline"]["steps_per_s"], color="k", ls="--", label="paper-style numpy/scipy, 1 env")
     if "paper_baseline_lean" in results:

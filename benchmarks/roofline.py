@@ -62,4 +62,9 @@ def roofline(steps_per_s: float, peak_gflops: float, config: EnvConfig | None = 
     """Achieved GFLOP/s of the env at `steps_per_s` and its fraction of the measured matmul peak."""
     flops = flops_per_env_step(config or EnvConfig())
     achieved = steps_per_s * flops["total"] / 1e9
-    return {"flops_per_env_step": flops, "achieved_gflops": achieved, "peak_gflops": peak_gflops, "fraction": achieved / peak_gflops}
+    return {
+        "flops_per_env_step": flops,
+        "achieved_gflops": achieved,
+        "peak_gflops": peak_gflops,
+        "fraction": achieved / peak_gflops,
+    }

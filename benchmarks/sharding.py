@@ -94,7 +94,9 @@ def sweep(quick: bool = False, log=print) -> dict[str, Any]:
     rows = []
     chunk = QUICK_CHUNK_SIZE if quick else CHUNK_SIZE
     plain = [(n, b, None) for n, batches in (QUICK_SWEEP if quick else SWEEP).items() for b in batches]
-    chunks = [(n, b, chunk) for n, batches in (QUICK_CHUNKED_SWEEP if quick else CHUNKED_SWEEP).items() for b in batches]
+    chunks = [
+        (n, b, chunk) for n, batches in (QUICK_CHUNKED_SWEEP if quick else CHUNKED_SWEEP).items() for b in batches
+    ]
     for n, batch, chunk_size in plain + chunks:
         steps = 20 if quick else max(40, TARGET_ENV_STEPS // batch)
         rows.append(run_subprocess(n, batch, steps, chunk_size))

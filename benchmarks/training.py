@@ -48,7 +48,9 @@ def measure(
         "command_s": command_s,
         "steps_per_s_overall": history[-1]["env_steps"] / metrics["train_wall_s"][0],
         "steps_per_s_after_compile": steady,
-        "paper_test": {name: summary[name]["mean"] for name in ("total_reward", "settling_time", "steady_state_error", "overshoot")},
+        "paper_test": {
+            name: summary[name]["mean"] for name in ("total_reward", "settling_time", "steady_state_error", "overshoot")
+        },
     }
 
 

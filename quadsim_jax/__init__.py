@@ -1,35 +1,37 @@
 """quadsim-jax: QuadSim's quadcopter rotational dynamics as a pure-functional, vmappable JAX environment."""
 
-import os
+from quadsim_jax import _xla_flags
 
-# XLA:CPU's fusion emitters (jax 0.9) compile the env's scan loops into code up to ~10^4 times slower (a
-# 10-step nonlinear rollout: 8.6 s instead of 0.3 ms). The flag only reaches XLA if set before JAX starts its
-# CPU backend, so import quadsim_jax before running anything else in JAX.
-_XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
-if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_XLA_CPU_FLAG}".strip()
+_xla_flags.set_cpu_flags()
 
+# isort: split
+from quadsim_jax.adapters.gymnasium import QuadSimGymEnv, QuadSimVectorEnv
 from quadsim_jax.config import EnvConfig, EnvParams, make_params
 from quadsim_jax.env import EnvState, QuadSimEnv, make, make_paper_eval
 from quadsim_jax.rollout import Policy, Trajectory, batched_rollout, rollout, stateless
-from quadsim_jax.gym_env import QuadSimGymEnv, QuadSimVectorEnv, register_envs
+from quadsim_jax.variants import VARIANTS, Variant, register_gymnasium
 
-register_envs()
+register_gymnasium()
+
+register_envs = register_gymnasium
 
 __all__ = [
+    "VARIANTS",
     "EnvConfig",
     "EnvParams",
     "EnvState",
     "Policy",
+    "QuadSimEnv",
     "QuadSimGymEnv",
     "QuadSimVectorEnv",
-    "QuadSimEnv",
     "Trajectory",
+    "Variant",
     "batched_rollout",
     "make",
     "make_paper_eval",
     "make_params",
     "register_envs",
+    "register_gymnasium",
     "rollout",
     "stateless",
 ]

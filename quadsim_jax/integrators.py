@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from fractions import Fraction
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -132,7 +133,7 @@ def second_order_rk_step(
     ks = []
     for row, row2, c in zip(tableau.a, tableau.a_squared, tableau.c):
         stage_v = _combine(v, h, row, ks)
-        stage_q = _combine(jax.tree.map(lambda qi, di: qi + (h * c) * di, q, qdot), h * h, row2, ks)
+        stage_q = _combine(jax.tree.map(lambda qi, di: qi + (h * c) * di, q, qdot), h * h, row2, ks)  # noqa: B023
         ks.append(g(stage_q, stage_v))
     new_q = _combine(jax.tree.map(lambda qi, di: qi + h * di, q, qdot), h * h, tableau.b_a, ks)
     return new_q, _combine(v, h, tableau.b, ks)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -72,14 +73,23 @@ def rollout(
         action, pstate = policy.apply(pstate, env_state.obs)
         env_state = env.step(env_state, action)
         record = (env_state.time, env_state.x, env_state.x_measured, env_state.reference, env_state.obs)
-        return (env_state, pstate), (record, action, env_state.torque, env_state.reward, env_state.terminated, env_state.truncated)
+        return (env_state, pstate), (
+            record,
+            action,
+            env_state.torque,
+            env_state.reward,
+            env_state.terminated,
+            env_state.truncated,
+        )
 
     first = (state.time, state.x, state.x_measured, state.reference, state.obs)
     (final, _), (records, action, torque, reward, terminated, truncated) = jax.lax.scan(
         body, (state, policy_state), None, length=num_steps
     )
     series = [jnp.concatenate([f[None], r], axis=0) for f, r in zip(first, records)]
-    trajectory = Trajectory(*series, action=action, torque=torque, reward=reward, terminated=terminated, truncated=truncated)
+    trajectory = Trajectory(
+        *series, action=action, torque=torque, reward=reward, terminated=terminated, truncated=truncated
+    )
     return trajectory, final
 
 

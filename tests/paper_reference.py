@@ -24,7 +24,11 @@ def xdot(x, u, nonlinear):
     ixx, iyy, izz = INERTIA
     p, q, r = x[1], x[3], x[5]
     if nonlinear:
-        pd, qd, rd = ((iyy - izz) * q * r + u[0]) / ixx, ((izz - ixx) * p * r + u[1]) / iyy, ((ixx - iyy) * p * q + u[2]) / izz
+        pd, qd, rd = (
+            ((iyy - izz) * q * r + u[0]) / ixx,
+            ((izz - ixx) * p * r + u[1]) / iyy,
+            ((ixx - iyy) * p * q + u[2]) / izz,
+        )
     else:
         pd, qd, rd = u / INERTIA
     return np.array([p, pd, q, qd, r, rd])
@@ -41,7 +45,9 @@ class PaperQuadSim:
     def observe(self, v):
         return wrap(self.reference - (self.x + v))
 
-    def step(self, action, w=np.zeros(6), v=np.zeros(6)):
+    def step(self, action, w=None, v=None):
+        w = np.zeros(6) if w is None else w
+        v = np.zeros(6) if v is None else v
         u = np.clip(action, -1, 1) * U_MAX
         sol = solve_ivp(
             lambda t, x: xdot(x, u, self.nonlinear) + w,

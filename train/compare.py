@@ -9,25 +9,22 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
-FAST_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
-# XLA:CPU's fusion emitters run the nonlinear env's scan body ~10^4 times slower (jax 0.9.2); the backend reads
-# XLA_FLAGS when it first starts, which is after this import.
-if FAST_CPU_FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_CPU_FLAG).strip()
+import jax
 
-import jax  # noqa: E402
-
-from quadsim_jax import evaluation  # noqa: E402
-from quadsim_jax.controllers import CONTROLLERS  # noqa: E402
-from quadsim_jax.metrics import METRICS  # noqa: E402
+from quadsim_jax import evaluation
+from quadsim_jax import variants as variants_lib
+from quadsim_jax.controllers import CONTROLLERS
+from quadsim_jax.metrics import METRICS
+from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
 
 
 def build_parser(command: str = "compare") -> argparse.ArgumentParser:
     """The command's options."""
-    parser = argparse.ArgumentParser(prog=f"python -m train {command}", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="runs/compare", help="output folder (created if missing)")
+    parser = Parser(
+        prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
+    parser.add_argument("--out", default=None, help="output folder (default: a new runs/compare-<timestamp>)")
     parser.add_argument(
         "--controllers",
         default=",".join(CONTROLLERS),
@@ -41,7 +38,7 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
         help="a trained agent loaded with quadsim_jax.checkpoint.load_policy (repeatable)",
     )
     parser.add_argument(
-        "--variants", default=",".join(evaluation.VARIANTS), help="comma-separated variants of the paper's test"
+        "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"
     )
     parser.add_argument("--robust", type=int, default=0, metavar="N", help="also run N random episodes per variant")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed for noise, references and attitudes")
@@ -50,68 +47,60 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
     return parser
 
 
-def _split(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip() and item.strip() != "none"]
-
-
 def load_checkpoints(specs: list[str]) -> dict:
-    """`{name: Policy}` for each `[NAME=]PATH`; checkpoints that cannot be loaded are skipped with a message."""
-    if not specs:
-        return {}
-    try:
-        from quadsim_jax.checkpoint import load_policy
-    except ImportError as error:
-        print(f"skipping checkpoints {specs}: quadsim_jax.checkpoint.load_policy is unavailable ({error})")
-        return {}
+    """`{name: Policy}` for each `[NAME=]PATH`; raises UsageError for a path that holds no checkpoint."""
+    from quadsim_jax.agents.checkpoint import load_policy, resolve
+
     policies = {}
     for spec in specs:
         name, _, path = spec.rpartition("=")
-        name = name or os.path.basename(os.path.normpath(path))
-        if not os.path.exists(path):
-            print(f"skipping checkpoint {name!r}: {path} does not exist")
-            continue
-        policies[name] = load_policy(path)
+        try:
+            folder = resolve(path)
+        except ValueError as error:
+            raise UsageError(f"--checkpoint {spec}: {error}") from None
+        policies[name or os.path.basename(os.path.normpath(path))] = load_policy(folder)
     return policies
 
 
 def main(command: str = "compare", argv: list[str] | None = None) -> int:
     """Runs the comparison and writes its tables and figure; returns the exit status."""
+    return run_main(lambda a: _main(command, a), argv)
+
+
+def _main(command: str, argv: list[str] | None) -> int:
     args = build_parser(command).parse_args(argv)
-    controllers = _split(args.controllers)
+    controllers = split_list(args.controllers)
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
-        raise ValueError(f"--controllers must be among {list(CONTROLLERS)}; got {unknown}")
-    variants = tuple(_split(args.variants))
-    unknown = [v for v in variants if v not in evaluation.VARIANTS]
-    if unknown:
-        raise ValueError(f"--variants must be among {list(evaluation.VARIANTS)}; got {unknown}")
+        raise UsageError(f"--controllers must be among {', '.join(CONTROLLERS)}; got {', '.join(unknown)}")
+    variants = parse_variants(args.variants)
     if args.robust < 0 or args.robust == 1:
-        raise ValueError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
+        raise UsageError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
     env_kwargs = {} if args.t_end is None else {"t_end": args.t_end}
-
     policies = {name: CONTROLLERS[name] for name in controllers}
     policies.update(load_checkpoints(args.checkpoint))
     if not policies:
-        print("nothing to compare: no controllers selected and no checkpoint loaded", file=sys.stderr)
-        return 2
+        raise UsageError("nothing to compare: no controllers selected and no checkpoint given")
+    out = str(run_folder(args.out, command))
 
     key = jax.random.PRNGKey(args.seed)
     results = {}
-    for name, policy in policies.items():
+    for index, (name, policy) in enumerate(policies.items()):
+        print(f"[{index + 1}/{len(policies)}] {name} on the paper's test ({len(variants)} variants)...", flush=True)
         results[name] = evaluation.evaluate(
             policy, key, variants, timing_repeats=args.timing_repeats, env_kwargs=env_kwargs
         )
         _report(name, results[name])
-    paths = list(evaluation.write_tables(results, args.out, "comparison"))
+    paths = list(evaluation.write_tables(results, out, "comparison"))
     trajectories = {name: {v: r.trajectory for v, r in per.items()} for name, per in results.items()}
-    paths.append(evaluation.plot_responses(trajectories, os.path.join(args.out, "figure2.png")))
+    paths.append(evaluation.plot_responses(trajectories, os.path.join(out, "figure2.png")))
 
     if args.robust:
-        robust = {
-            name: evaluation.evaluate_robust(policy, key, args.robust, variants, env_kwargs=env_kwargs)
-            for name, policy in policies.items()
-        }
-        paths += evaluation.write_tables(robust, args.out, "robust")
+        robust = {}
+        for index, (name, policy) in enumerate(policies.items()):
+            print(f"[{index + 1}/{len(policies)}] {name}: {args.robust} robust episodes per variant...", flush=True)
+            robust[name] = evaluation.evaluate_robust(policy, key, args.robust, variants, env_kwargs=env_kwargs)
+        paths += evaluation.write_tables(robust, out, "robust")
     print("wrote " + ", ".join(paths))
     return 0
 

@@ -20,9 +20,11 @@ import jax
 import numpy as np
 
 from quadsim_jax import evaluation
+from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.metrics import METRICS
 from quadsim_jax.rollout import Policy
+from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_main, split_list
 
 ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
 PAPER_TIMESTEPS = 2_000_000
@@ -44,7 +46,9 @@ def sb3_policy(model: Any) -> Policy:
 
 def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
     """The command's options."""
-    parser = argparse.ArgumentParser(prog=f"python -m train {command}", description=__doc__.splitlines()[0])
+    parser = Parser(
+        prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     parser.add_argument("--algos", default=",".join(ALGORITHMS), help="comma-separated agents (default all)")
     parser.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="env steps per agent")
     parser.add_argument("--num-envs", type=int, default=1, help="envs in the training VecEnv")
@@ -55,7 +59,7 @@ def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
     parser.add_argument("--out", default="results/sb3", help="output folder (created if missing)")
     parser.add_argument("--eval-only", action="store_true", help="load <out>/<algo>.zip instead of training")
     parser.add_argument(
-        "--variants", default=",".join(evaluation.VARIANTS), help="comma-separated variants of the paper test"
+        "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"
     )
     parser.add_argument("--robust", type=int, default=0, metavar="N", help="N random episodes per variant")
     parser.add_argument("--timing-repeats", type=int, default=3, help="timed calls per episode (median)")
@@ -64,27 +68,20 @@ def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
     return parser
 
 
-def _split(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip()]
-
-
 def _validate(args: argparse.Namespace) -> tuple[list[str], tuple[str, ...]]:
-    algos = _split(args.algos)
+    algos = split_list(args.algos)
     unknown = [a for a in algos if a not in ALGORITHMS]
     if unknown or not algos:
-        raise ValueError(f"--algos must be among {list(ALGORITHMS)}; got {args.algos!r}")
-    variants = tuple(_split(args.variants))
-    unknown = [v for v in variants if v not in evaluation.VARIANTS]
-    if unknown or not variants:
-        raise ValueError(f"--variants must be among {list(evaluation.VARIANTS)}; got {args.variants!r}")
+        raise UsageError(f"--algos must be among {', '.join(ALGORITHMS)}; got {args.algos!r}")
+    variants = parse_variants(args.variants)
     if args.timesteps < 1:
-        raise ValueError(f"--timesteps must be a positive number of env steps; got {args.timesteps}")
+        raise UsageError(f"--timesteps must be a positive number of env steps; got {args.timesteps}")
     if args.num_envs < 1:
-        raise ValueError(f"--num-envs must be at least 1; got {args.num_envs}")
+        raise UsageError(f"--num-envs must be at least 1; got {args.num_envs}")
     if args.robust < 0 or args.robust == 1:
-        raise ValueError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
+        raise UsageError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
     if args.torch_threads < 1:
-        raise ValueError(f"--torch-threads must be at least 1; got {args.torch_threads}")
+        raise UsageError(f"--torch-threads must be at least 1; got {args.torch_threads}")
     return algos, variants
 
 
@@ -93,7 +90,7 @@ def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any
     import stable_baselines3
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from quadsim_jax.sb3_vec_env import QuadSimVecEnv
+    from quadsim_jax.adapters.sb3 import QuadSimVecEnv
 
     venv = VecMonitor(QuadSimVecEnv(args.num_envs, nonlinear=args.nonlinear, stochastic=args.stochastic))
     venv.seed(args.seed)
@@ -115,6 +112,10 @@ def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any
 
 def main(command: str = "sb3", argv: list[str] | None = None) -> int:
     """Trains (or loads) the selected agents, evaluates them and writes tables, figure and a summary."""
+    return run_main(lambda a: _main(command, a), argv)
+
+
+def _main(command: str, argv: list[str] | None) -> int:
     args = build_parser(command).parse_args(argv)
     algos, variants = _validate(args)
     import stable_baselines3
@@ -129,7 +130,7 @@ def main(command: str = "sb3", argv: list[str] | None = None) -> int:
         path = os.path.join(args.out, f"{algo}.zip")
         if args.eval_only:
             if not os.path.exists(path):
-                raise ValueError(f"--eval-only needs a saved agent at {path}")
+                raise UsageError(f"--eval-only needs a saved agent at {path}")
             model = getattr(stable_baselines3, ALGORITHMS[algo]).load(path, device=args.device)
         else:
             model, training[algo] = train_agent(algo, args)

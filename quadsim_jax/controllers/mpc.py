@@ -14,7 +14,8 @@ solution shifted by one step.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -119,9 +120,7 @@ def mpc(env: QuadSimEnv, horizon: int = HORIZON, tol: float = TOL, max_iter: int
     return Policy(init=init, apply=apply)
 
 
-def nmpc(
-    env: QuadSimEnv, horizon: int = NMPC_HORIZON, tol: float = TOL, max_iter: int = NMPC_MAX_ITER
-) -> Policy:
+def nmpc(env: QuadSimEnv, horizon: int = NMPC_HORIZON, tol: float = TOL, max_iter: int = NMPC_MAX_ITER) -> Policy:
     """Nonlinear MPC by single shooting on the rigid-body model, gradients by `jax.grad`, FISTA on the box.
 
     The prediction integrates the nonlinear field with the env's own tableau and substeps (deterministic, noise

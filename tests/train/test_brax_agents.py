@@ -11,16 +11,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from quadsim_jax import checkpoint, make_paper_eval, make_params, rollout, stateless
-from train import brax_cli
+from quadsim_jax import make_paper_eval, make_params, rollout, stateless
+from quadsim_jax.agents import checkpoint
+from train import brax_agents
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["--num-envs", "32", "--num-evals", "2"]
 
 
 def _paper_reward(out: pathlib.Path) -> float:
     metrics = json.loads((out / "metrics.json").read_text())
-    return metrics["paper_test"]["linear deterministic"]["summary"]["total_reward"]["mean"]
+    return metrics["paper_test"]["linear-deterministic"]["summary"]["total_reward"]["mean"]
 
 
 def _zero_torque_reward() -> float:
@@ -60,7 +61,7 @@ def test_short_ppo_run_learns(tmp_path):
     zero, random = _zero_torque_reward(), _random_policy_reward()
     assert zero == pytest.approx(-16.4, abs=0.1)
     out = tmp_path / "run"
-    assert brax_cli.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
+    assert brax_agents.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
     learned = _paper_reward(out)
     assert learned > 0.5 * zero and learned > 0.5 * random, (learned, zero, random)
 
@@ -72,10 +73,10 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
     assert config["algo"] == algo and config["hyperparameters"]["num_envs"] == 32
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["paper_test"]) == {
-        "linear deterministic",
-        "linear stochastic",
-        "nonlinear deterministic",
-        "nonlinear stochastic",
+        "linear-deterministic",
+        "linear-stochastic",
+        "nonlinear-deterministic",
+        "nonlinear-stochastic",
     }
     policy = checkpoint.load_policy(metrics["checkpoints"][0])
     trajectory, _ = jax.jit(lambda k: rollout(make_paper_eval(), policy, k))(jax.random.PRNGKey(0))
@@ -96,7 +97,7 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
 )
 def test_cli_end_to_end_tiny_budget(tmp_path, algo, budget):
     out = tmp_path / algo
-    assert brax_cli.main(algo, TINY + budget + ["--out", str(out)]) == 0
+    assert brax_agents.main(algo, TINY + budget + ["--out", str(out)]) == 0
     _check_run_folder(out, algo)
 
 
@@ -104,44 +105,63 @@ def test_cli_end_to_end_tiny_budget(tmp_path, algo, budget):
 def test_resume_from_checkpoint_and_seeds(tmp_path):
     first = tmp_path / "first"
     budget = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4"]
-    assert brax_cli.main("ppo", budget + ["--out", str(first), "--seeds", "2"]) == 0
+    assert brax_agents.main("ppo", budget + ["--out", str(first), "--seeds", "2"]) == 0
     metrics = json.loads((first / "metrics.json").read_text())
     assert len(metrics["checkpoints"]) == 2
-    summary = metrics["paper_test"]["linear deterministic"]["summary"]["total_reward"]
-    values = metrics["paper_test"]["linear deterministic"]["values"]["total_reward"]
+    summary = metrics["paper_test"]["linear-deterministic"]["summary"]["total_reward"]
+    values = metrics["paper_test"]["linear-deterministic"]["values"]["total_reward"]
     assert summary["n"] == 2 and summary["mean"] == pytest.approx(np.mean(values), rel=1e-6)
     from scipy import stats
 
     half = stats.t.ppf(0.975, 1) * np.std(values, ddof=1) / np.sqrt(2)
     assert summary["ci95"] == pytest.approx(half, rel=1e-6)
     second = tmp_path / "second"
-    assert brax_cli.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
+    assert brax_agents.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
     assert json.loads((second / "config.json").read_text())["resume"] == metrics["checkpoints"][0]
 
 
 def test_help_lists_hyperparameters_and_env_settings(capsys):
     with pytest.raises(SystemExit):
-        brax_cli.main("ppo", ["--help"])
+        brax_agents.main("ppo", ["--help"])
     text = capsys.readouterr().out
-    for flag in ("--num-timesteps", "--unroll-length", "--entropy-cost", "--seeds", "--resume", "--nonlinear", "--t-end"):
+    for flag in (
+        "--num-timesteps",
+        "--unroll-length",
+        "--entropy-cost",
+        "--seeds",
+        "--resume",
+        "--nonlinear",
+        "--t-end",
+    ):
         assert flag in text
 
 
 def test_bad_settings_are_rejected(capsys):
-    assert brax_cli.main("ppo", ["--num-envs", "30"]) == 2
+    assert brax_agents.main("ppo", ["--num-envs", "30"]) == 2
     assert "batch_size * num_minibatches must be a multiple of num_envs" in capsys.readouterr().err
-    assert brax_cli.main("apg", ["--resume", "somewhere"]) == 2
+    assert brax_agents.main("apg", ["--resume", "somewhere"]) == 2
     assert "resume" in capsys.readouterr().err
-    assert brax_cli.main("ppo", ["--integrator", "leapfrog"]) == 2
+    assert brax_agents.main("ppo", ["--integrator", "leapfrog"]) == 2
     assert "integrator" in capsys.readouterr().err
-    assert brax_cli.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2
+    assert brax_agents.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2
     assert "learning_rate_schedule must be one of" in capsys.readouterr().err
+    assert brax_agents.main("ppo", ["--num-timesteps", "abc"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--num-timesteps" in err
+
+
+def test_resume_from_a_missing_folder_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert brax_agents.main("ppo", ["--resume", str(tmp_path / "missing"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--resume" in err
+    assert not out.exists()
 
 
 @pytest.mark.slow
 def test_two_forced_host_devices(tmp_path):
-    """`python -m train ppo` trains on two host CPU devices through brax's pmap path by default (the flag
-    must reach XLA before jax starts: a subprocess, with no device count of its own in XLA_FLAGS)."""
+    """`python -m train ppo` trains on two host CPU devices by default (the flag must reach XLA before jax
+    starts: a subprocess, with no device count of its own in XLA_FLAGS)."""
     out = tmp_path / "pmap"
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env["JAX_PLATFORMS"] = "cpu"
@@ -156,5 +176,5 @@ def test_two_forced_host_devices(tmp_path):
     assert "Failed to import warp" not in result.stdout + result.stderr
     config = json.loads((out / "config.json").read_text())
     assert config["devices"] == 2 and config["compilation_cache"] == str(cache)
-    assert list(cache.glob("jit_*-cache")), "the training epoch's executable should be in the cache"
+    assert list(cache.glob("pmap_epoch-*")), "the training epoch's executable should be in the cache"
     _check_run_folder(out, "ppo")

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 import quadsim_jax
 from quadsim_jax import dynamics
 from quadsim_jax.env import exceeds_soft_limits
-from tests.paper_reference import ARM, GRAVITY, MASS, B, K, Q, Q_C, R, R_C, U_MAX, W_MAX
+from tests.paper_reference import ARM, GRAVITY, MASS, Q_C, R_C, U_MAX, W_MAX, B, K, Q, R
 
 PARAMS = quadsim_jax.make_params()
 
@@ -19,7 +19,9 @@ PARAMS = quadsim_jax.make_params()
 def test_motor_mixing_round_trip_and_hover_thrust():
     u = jnp.array([0.3, -0.5, 0.1])
     w2 = dynamics.rotor_speeds_squared(u, PARAMS)
-    np.testing.assert_allclose(np.asarray(dynamics.torques_from_rotor_speeds_squared(w2, PARAMS)), u, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(dynamics.torques_from_rotor_speeds_squared(w2, PARAMS)), u, rtol=1e-4, atol=1e-6
+    )
     assert float(B * jnp.sum(w2)) == pytest.approx(MASS * GRAVITY, rel=1e-5)
 
 
@@ -69,7 +71,9 @@ def test_rotation_matrix_is_orthonormal_and_matches_elementary_rotations():
 def test_state_space_matrices():
     a, b, c, d = dynamics.state_space(PARAMS)
     x, u = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]), np.array([0.01, -0.02, 0.03])
-    np.testing.assert_allclose(a @ x + b @ u, np.asarray(dynamics.linear_field(jnp.asarray(x), jnp.asarray(u), PARAMS)), rtol=1e-6)
+    np.testing.assert_allclose(
+        a @ x + b @ u, np.asarray(dynamics.linear_field(jnp.asarray(x), jnp.asarray(u), PARAMS)), rtol=1e-6
+    )
     assert np.array_equal(c, np.eye(6)) and not d.any()
 
 
@@ -82,7 +86,9 @@ def test_reward_by_hand():
     expected = -(e @ Q @ e + u @ R @ u) / (Q_C.sum() + R_C.sum())
     assert float(state.reward) == pytest.approx(expected, rel=1e-5)
     # At the reference with no torque the cost vanishes; a full angle error of pi on one axis costs 200/613.
-    at_rest = quadsim_jax.make(reference=[0.0] * 6).step(quadsim_jax.make(reference=[0.0] * 6).reset(jax.random.key(0)), jnp.zeros(3))
+    at_rest = quadsim_jax.make(reference=[0.0] * 6).step(
+        quadsim_jax.make(reference=[0.0] * 6).reset(jax.random.key(0)), jnp.zeros(3)
+    )
     assert float(at_rest.reward) == 0.0
     far = quadsim_jax.env.reward(jnp.array([np.pi, 0, 0, 0, 0, 0]), jnp.zeros(3), PARAMS)
     assert float(far) == pytest.approx(-200.0 / 633.0, rel=1e-6)
@@ -119,7 +125,9 @@ def test_fresh_and_persistent_reset_modes():
         assert np.allclose(np.asarray(nxt.x), np.asarray(state.x)) == carries
         assert np.allclose(np.asarray(nxt.x), x0) != carries
         assert int(nxt.step) == 0 and not np.allclose(np.asarray(nxt.reference), np.asarray(state.reference))
-    env = quadsim_jax.make(reset_mode="persistent", nonlinear=False, terminate_on_soft_limit=False, initial_state=[0, 34.9, 0, 0, 0, 0])
+    env = quadsim_jax.make(
+        reset_mode="persistent", nonlinear=False, terminate_on_soft_limit=False, initial_state=[0, 34.9, 0, 0, 0, 0]
+    )
     state = env.step(env.reset(jax.random.key(0)), jnp.array([1.0, 0, 0]))
     assert bool(exceeds_soft_limits(state.x, state.params))
     np.testing.assert_allclose(np.asarray(env.next_episode(state).x), np.asarray(env.params.initial_state))
@@ -256,16 +264,26 @@ def test_measurement_and_process_noise_statistics():
     noisy = jax.vmap(env.step)(states, jnp.zeros((n, 3)))
     clean = jax.vmap(deterministic.step)(states, jnp.zeros((n, 3)))
     w = np.asarray(noisy.x - clean.x)[:, 1::2] / env.config.dt
-    assert np.all(np.abs(w.mean(0)) < 5 * np.sqrt(0.04 / n)) and np.all(np.abs(w.var(0) - 0.04) < 5 * 0.04 * np.sqrt(2 / n))
+    assert np.all(np.abs(w.mean(0)) < 5 * np.sqrt(0.04 / n)) and np.all(
+        np.abs(w.var(0) - 0.04) < 5 * 0.04 * np.sqrt(2 / n)
+    )
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.just(np.nan), st.just(-np.inf)), min_size=3, max_size=3))
+@given(
+    st.lists(
+        st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.just(np.nan), st.just(-np.inf)),
+        min_size=3,
+        max_size=3,
+    )
+)
 def test_state_stays_finite_under_extreme_and_non_finite_actions(values):
     with np.errstate(over="ignore"):
         action = np.asarray(values, np.float32)  # float64 beyond float32's range becomes +-inf here
     state = _STEP(_START, jnp.asarray(action))
-    assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree.leaves(state) if jnp.issubdtype(leaf.dtype, jnp.floating))
+    assert all(
+        bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree.leaves(state) if jnp.issubdtype(leaf.dtype, jnp.floating)
+    )
     expected = np.where(np.isfinite(action), np.clip(action, -1, 1), 0.0) * np.asarray(PARAMS.u_limit)
     # XLA:CPU flushes subnormal float32 results to zero, hence the tiny absolute tolerance.
     np.testing.assert_allclose(np.asarray(state.torque), expected.astype(np.float32), rtol=1e-5, atol=1e-37)

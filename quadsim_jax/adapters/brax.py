@@ -9,26 +9,18 @@ state forever. Time limits come from the core env and reach brax as `state.info[
 
 from __future__ import annotations
 
-import contextlib
-import io
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
+from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
+from quadsim_jax.env import EnvState, QuadSimEnv, make
 
-def quiet_import(module: str):
-    """Imports `module` with stdout and stderr silenced (mujoco prints "Failed to import warp" otherwise)."""
-    import importlib
-
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        return importlib.import_module(module)
-
-
-_envs_base = quiet_import("brax.envs.base")
-Env, State, Wrapper = _envs_base.Env, _envs_base.State, _envs_base.Wrapper
-
-from quadsim_jax.env import EnvState, QuadSimEnv  # noqa: E402
+# isort: split
+from brax.envs.base import Env, State, Wrapper
+from brax.envs.wrappers.training import VmapWrapper
 
 BACKEND = "quadsim"
 
@@ -141,7 +133,6 @@ def wrap_for_training(
     randomization_fn: Callable[..., Any] | None = None,
 ) -> Wrapper:
     """brax `wrap_env_fn`: vmaps `env` and adds the new-episode auto-reset; the episode length is the core's."""
-    VmapWrapper = quiet_import("brax.envs.wrappers.training").VmapWrapper
     base = env.unwrapped
     if not isinstance(base, BraxQuadSimEnv):
         raise ValueError(f"env must wrap a BraxQuadSimEnv; got {type(base).__name__}")
@@ -164,6 +155,4 @@ def wrap_for_training(
 
 def make_brax_env(**kwargs: Any) -> BraxQuadSimEnv:
     """`quadsim_jax.make(**kwargs)` as a brax `Env`."""
-    from quadsim_jax.env import make
-
     return BraxQuadSimEnv(make(**kwargs))

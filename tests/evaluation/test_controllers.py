@@ -1,11 +1,5 @@
 """Classical controllers against scipy's Riccati solutions, closed forms and numpy restatements."""
 
-import os
-
-# XLA:CPU's fusion emitters run the nonlinear env's scan body ~10^4 times slower (jax 0.9.2); the backend reads
-# this flag when it first starts.
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,8 +8,8 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
-from quadsim_jax import make, make_paper_eval, rollout
 from quadsim_jax import controllers as ctl
+from quadsim_jax import make, make_paper_eval, rollout
 from quadsim_jax.controllers.mpc import MAX_ITER
 
 # The model and cost from the spec's numbers (paper Tables 1 and 2), independent of the package.

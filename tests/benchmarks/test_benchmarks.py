@@ -19,7 +19,12 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     assert (tmp_path / "throughput.png").stat().st_size > 0
     rows = results["throughput"]["rows"]
-    assert {r["variant"] for r in rows} == {"nonlinear_deterministic", "nonlinear_stochastic", "linear_deterministic", "linear_stochastic"}
+    assert {r["variant"] for r in rows} == {
+        "nonlinear_deterministic",
+        "nonlinear_stochastic",
+        "linear_deterministic",
+        "linear_stochastic",
+    }
     assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
     assert results["paper_baseline"]["vectorized"] and not results["paper_baseline_lean"]["vectorized"]
     assert results["paper_baseline_lean"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
@@ -38,7 +43,9 @@ def test_state_bytes_per_env_match_the_fields():
     # x, x_measured, obs, reference, final_obs (6 each), torque (3), time, reward as float32; step int32;
     # two bools; a uint32 key pair; no delayed actions.
     shared = 4 * (5 * 6 + 3 + 2) + 4 + 2 + 8
-    assert state_bytes(states.replace(params=env.params), 4) == pytest.approx(shared + sum(p.nbytes for p in jax.tree.leaves(env.params)) / 4)
+    assert state_bytes(states.replace(params=env.params), 4) == pytest.approx(
+        shared + sum(p.nbytes for p in jax.tree.leaves(env.params)) / 4
+    )
     # Batched, EnvParams adds inertia 3, six scalars, soft limits 3, input cap 3, tau 1, four noise
     # moments 6 each, q 6, r 3, initial state 6 and reference 6 floats per env.
     assert state_bytes(states, 4) == shared + 4 * (3 + 6 + 3 + 3 + 1 + 6 * 4 + 6 + 3 + 6 + 6)

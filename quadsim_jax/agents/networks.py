@@ -17,18 +17,19 @@ All are off by default here (brax's networks); `python -m train ppo` turns on th
 
 from __future__ import annotations
 
-import inspect
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import linen
 
-from quadsim_jax.brax_env import quiet_import
+from quadsim_jax import _brax_compat
 
-_ppo_networks = quiet_import("brax.training.agents.ppo.networks")
-_networks = quiet_import("brax.training.networks")
-_types = quiet_import("brax.training.types")
+# isort: split
+from brax.training import networks as _networks
+from brax.training import types as _types
+from brax.training.agents.ppo import networks as _ppo_networks
 
 AXES = 3
 make_inference_fn = _ppo_networks.make_inference_fn  # the inference is brax's: only the policy network differs
@@ -53,7 +54,9 @@ class PerAxisMLP(linen.Module):
         axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
         outputs = 2 if self.distribution_type == "tanh_normal" else 1
         mlp = _networks.MLP(
-            layer_sizes=list(self.hidden_layer_sizes) + [outputs], activation=self.activation, kernel_init=self.kernel_init
+            layer_sizes=list(self.hidden_layer_sizes) + [outputs],
+            activation=self.activation,
+            kernel_init=self.kernel_init,
         )
         out = mlp(jnp.concatenate([pairs, axis], axis=-1))  # (..., 3, outputs)
         if self.distribution_type == "tanh_normal":
@@ -75,7 +78,9 @@ def make_ppo_networks(
     policy = base.policy_network
     if per_axis_policy:
         if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
-            raise ValueError(f"per_axis_policy needs 6 observations and 3 actions; got {observation_size}, {action_size}")
+            raise ValueError(
+                f"per_axis_policy needs 6 observations and 3 actions; got {observation_size}, {action_size}"
+            )
         if kwargs.get("distribution_type", "tanh_normal") == "normal" and kwargs.get("noise_std_type") != "log":
             raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
         policy = _per_axis_policy(_flat_size(observation_size), **kwargs)
@@ -112,7 +117,9 @@ def _per_axis_policy(
     def apply(processor_params, policy_params, obs):
         return module.apply(policy_params, preprocess_observations_fn(obs, processor_params))
 
-    return _networks.FeedForwardNetwork(init=lambda key: module.init(key, jnp.zeros((1, observation_size))), apply=apply)
+    return _networks.FeedForwardNetwork(
+        init=lambda key: module.init(key, jnp.zeros((1, observation_size))), apply=apply
+    )
 
 
 def _odd(policy, action_size: int):
@@ -139,13 +146,6 @@ def _anchored(policy, action_size: int, observation_size: int):
     return _networks.FeedForwardNetwork(init=policy.init, apply=apply)
 
 
-# brax's checkpoints record a factory's keyword arguments from its signature: show brax's and ours.
-_signature = inspect.signature(_ppo_networks.make_ppo_networks)
-make_ppo_networks.__signature__ = _signature.replace(
-    parameters=[
-        *_signature.parameters.values(),
-        inspect.Parameter("odd_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
-        inspect.Parameter("per_axis_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
-        inspect.Parameter("anchored_policy", inspect.Parameter.KEYWORD_ONLY, default=False),
-    ]
+_brax_compat.with_keyword_signature(
+    make_ppo_networks, _ppo_networks.make_ppo_networks, odd_policy=False, per_axis_policy=False, anchored_policy=False
 )

@@ -1,11 +1,5 @@
 """The comparison command end to end on a short horizon, and the evaluation helpers it relies on."""
 
-import os
-
-# XLA:CPU's fusion emitters run the nonlinear env's scan body ~10^4 times slower (jax 0.9.2); the backend reads
-# this flag when it first starts.
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
-
 import csv
 import math
 
@@ -21,20 +15,28 @@ from train import compare
 def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
     out = tmp_path / "cmp"
     argv = [
-        "--out", str(out), "--controllers", "PID,LQR", "--t-end", "0.4", "--robust", "3",
-        "--variants", "linear deterministic,nonlinear stochastic", "--timing-repeats", "1",
-        "--checkpoint", str(tmp_path / "missing"),
+        "--out",
+        str(out),
+        "--controllers",
+        "PID,LQR",
+        "--t-end",
+        "0.4",
+        "--robust",
+        "3",
+        "--variants",
+        "linear-deterministic,nonlinear-stochastic",
+        "--timing-repeats",
+        "1",
     ]
     assert compare.main("compare", argv) == 0
-    printed = capsys.readouterr().out
-    assert "skipping checkpoint" in printed
+    assert "[2/2] LQR" in capsys.readouterr().out
     for name in ("comparison.md", "comparison.csv", "figure2.png", "robust.md", "robust.csv"):
         assert (out / name).stat().st_size > 0, name
     with open(out / "comparison.csv") as f:
         rows = list(csv.DictReader(f))
     policies = {r["policy"] for r in rows}
     variants = {r["variant"] for r in rows}
-    assert policies == {"PID", "LQR"} and variants == {"linear deterministic", "nonlinear stochastic"}
+    assert policies == {"PID", "LQR"} and variants == {"linear-deterministic", "nonlinear-stochastic"}
     with open(out / "robust.csv") as f:
         robust = [r for r in csv.DictReader(f) if r["metric"] == "total_reward"]
     assert all(int(r["n"]) == 3 and math.isfinite(float(r["ci95"])) for r in robust)
@@ -42,16 +44,31 @@ def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
     assert "## linear deterministic" in table and "| rise time (s) |" in table
 
 
-def test_compare_rejects_unknown_controller(tmp_path):
-    with pytest.raises(ValueError, match="--controllers"):
-        compare.main("compare", ["--out", str(tmp_path), "--controllers", "Bogus"])
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--controllers", "Bogus"], "--controllers"),
+        (["--variants", "linear"], "--variants"),
+        (["--checkpoint", "PPO=/nonexistent/run"], "--checkpoint"),
+        (["--robust", "1"], "--robust"),
+    ],
+)
+def test_compare_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
+    out = tmp_path / "cmp"
+    assert compare.main("compare", ["--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and flag in err
+    assert not out.exists()
 
 
 def test_zero_policy_step_test_has_closed_form_reward():
     """With no torque the state stays at x0: each step costs e0'Q e0 / normaliser, e0 the paper's error."""
     result = evaluation.evaluate(
-        stateless(lambda obs: jnp.zeros(3)), variants=("linear deterministic",), env_kwargs={"t_end": 0.5}, timing_repeats=1
-    )["linear deterministic"]
+        stateless(lambda obs: jnp.zeros(3)),
+        variants=("linear-deterministic",),
+        env_kwargs={"t_end": 0.5},
+        timing_repeats=1,
+    )["linear-deterministic"]
     e0 = np.array(PAPER_REFERENCE) - np.array(PAPER_INITIAL_STATE)
     q = np.array([200, 1, 200, 1, 200, 1]) / np.array([np.pi, 35, np.pi, 35, np.pi, 35]) ** 2
     expected = -25 * (e0 @ (q * e0)) / 633.0

@@ -4,16 +4,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.training import networks as networks_lib  # noqa: E402
+from brax.training.acme import running_statistics, specs  # noqa: E402
 
-from quadsim_jax import Policy, checkpoint, make_paper_eval, rollout
-from quadsim_jax.brax_env import quiet_import
-
-running_statistics = quiet_import("brax.training.acme.running_statistics")
-specs = quiet_import("brax.training.acme.specs")
-networks_lib = quiet_import("brax.training.networks")
+from quadsim_jax import Policy, make_paper_eval, rollout
+from quadsim_jax.agents import checkpoint
 
 NETWORKS = {
-    "ppo": {"policy_hidden_layer_sizes": (8, 8), "value_hidden_layer_sizes": (8,), "activation": networks_lib.ACTIVATION["swish"]},
+    "ppo": {
+        "policy_hidden_layer_sizes": (8, 8),
+        "value_hidden_layer_sizes": (8,),
+        "activation": networks_lib.ACTIVATION["swish"],
+    },
     "sac": {"hidden_layer_sizes": (8, 8), "activation": networks_lib.ACTIVATION["relu"]},
     "apg": {"hidden_layer_sizes": (8,), "activation": networks_lib.ACTIVATION["elu"]},
 }
@@ -21,7 +23,9 @@ NETWORKS = {
 
 def _params(algo, key):
     """Random networks and a normaliser fitted to shifted, scaled data (so normalisation matters)."""
-    networks = checkpoint.network_factory(algo, **NETWORKS[algo])(6, 3, preprocess_observations_fn=running_statistics.normalize)
+    networks = checkpoint.network_factory(algo, **NETWORKS[algo])(
+        6, 3, preprocess_observations_fn=running_statistics.normalize
+    )
     k_pol, k_val, k_data = jax.random.split(key, 3)
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     data = 3.0 + 2.0 * jax.random.normal(k_data, (512, 6))
@@ -35,7 +39,9 @@ def _params(algo, key):
 def _reference_actions(algo, networks, params, obs):
     """Mean action computed by hand: normalise, apply the policy MLP, tanh of the location half."""
     normed = (obs - params[0].mean) / params[0].std
-    logits = networks.policy_network.apply(running_statistics.init_state(specs.Array((6,), jnp.dtype("float32"))), params[1], normed)
+    logits = networks.policy_network.apply(
+        running_statistics.init_state(specs.Array((6,), jnp.dtype("float32"))), params[1], normed
+    )
     return np.tanh(np.asarray(logits)[..., :3])
 
 
@@ -48,7 +54,9 @@ def test_round_trip_gives_the_same_actions(tmp_path, algo):
     assert isinstance(policy, Policy)
     obs = 3.0 + 2.0 * jax.random.normal(jax.random.PRNGKey(4), (64, 6))
     actions = jax.jit(jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0]))(obs)
-    np.testing.assert_allclose(np.asarray(actions), _reference_actions(algo, networks, params, obs), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(actions), _reference_actions(algo, networks, params, obs), rtol=1e-5, atol=1e-6
+    )
     assert checkpoint.load_config(folder)["algo"] == algo
     _, _, loaded = checkpoint.load(folder)
     for saved, restored in zip(jax.tree.leaves(params), jax.tree.leaves(loaded)):

@@ -4,11 +4,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.envs import fast  # noqa: E402
+from brax.envs.wrappers import training  # noqa: E402
 
-from quadsim_jax.brax_env import make_brax_env, quiet_import, wrap_for_training
+from quadsim_jax.adapters.brax import make_brax_env, wrap_for_training
 from quadsim_jax.config import make_params
-
-training = quiet_import("brax.envs.wrappers.training")
 
 NUM_ENVS = 4
 EPISODE_STEPS = 5  # t_end = 0.1 s at 50 Hz
@@ -78,7 +78,9 @@ def test_final_obs_and_episode_return_of_a_truncated_episode():
     error[:, ::2] = (error[:, ::2] + np.pi) % (2 * np.pi) - np.pi
     per_step = -(error**2 @ q) / normaliser
     np.testing.assert_allclose(np.asarray(last.info["final_obs"]), error, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(last.info["episode_metrics"]["sum_reward"]), EPISODE_STEPS * per_step, rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(last.info["episode_metrics"]["sum_reward"]), EPISODE_STEPS * per_step, rtol=1e-5
+    )
     np.testing.assert_array_equal(np.asarray(last.info["episode_metrics"]["length"]), EPISODE_STEPS)
     assert not np.allclose(np.asarray(last.obs), error)
 
@@ -110,7 +112,7 @@ def test_wrapper_rejects_settings_it_cannot_honour():
     with pytest.raises(ValueError, match="randomization_fn"):
         wrap_for_training(env, randomization_fn=lambda sys: (sys, None))
     with pytest.raises(ValueError, match="BraxQuadSimEnv"):
-        wrap_for_training(training.VmapWrapper(quiet_import("brax.envs.fast").Fast()))
+        wrap_for_training(training.VmapWrapper(fast.Fast()))
 
 
 def test_sizes_and_backend():

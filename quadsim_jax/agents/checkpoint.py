@@ -8,20 +8,24 @@ factory's keyword arguments, whether observations are normalised, and the observ
 from __future__ import annotations
 
 import functools
+import importlib
 import pathlib
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 
-from quadsim_jax.brax_env import quiet_import
+from quadsim_jax import _brax_compat
 from quadsim_jax.rollout import Policy, stateless
+
+# isort: split
+from brax.training import checkpoint as _brax_checkpoint
 
 CONFIG_FILE = "network_config.json"
 ALGORITHMS = ("ppo", "sac", "apg")
 
-_brax_checkpoint = quiet_import("brax.training.checkpoint")
 _NETWORK_MODULES = {
-    "ppo": "quadsim_jax.networks",
+    "ppo": "quadsim_jax.agents.networks",
     "sac": "brax.training.agents.sac.networks",
     "apg": "brax.training.agents.apg.networks",
 }
@@ -30,9 +34,9 @@ _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "ma
 
 def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
     """brax's network factory for `algo` with `kwargs` bound (hidden sizes, activation); PPO's is
-    `quadsim_jax.networks.make_ppo_networks` (brax's, with the policy's structural options)."""
+    `quadsim_jax.agents.networks.make_ppo_networks` (brax's, with the policy's structural options)."""
     _check_algo(algo)
-    module = quiet_import(_NETWORK_MODULES[algo])
+    module = importlib.import_module(_NETWORK_MODULES[algo])
     return functools.partial(getattr(module, _FACTORIES[algo]), **kwargs)
 
 
@@ -55,23 +59,28 @@ def save(
         network_factory=network_factory(algo, **network_kwargs),
     )
     config.algo = algo
-    for name, value in list(config.network_factory_kwargs.items()):
-        if value is None:  # brax saves unset kernel initialisers as null and cannot load them back
-            del config.network_factory_kwargs[name]
+    _brax_compat.drop_unset_kwargs(config)
     params = jax.tree.map(jax.device_get, params)
     _brax_checkpoint.save(pathlib.Path(directory).absolute(), step, params, config, CONFIG_FILE)
     return pathlib.Path(directory).absolute() / f"{step:012d}"
 
 
 def resolve(path: str | pathlib.Path) -> pathlib.Path:
-    """The checkpoint folder at `path`, or the latest step folder under it."""
+    """The checkpoint folder at `path`: itself, the latest step under it, or the one run inside a run folder.
+
+    A run folder of several seeds holds several runs: name one (`<run>/checkpoint/seed0`).
+    """
     path = pathlib.Path(path).absolute()
-    if (path / CONFIG_FILE).exists():
+    if (path / CONFIG_FILE).is_file():
         return path
-    steps = sorted(p for p in path.glob("[0-9]" * 12) if (p / CONFIG_FILE).exists()) if path.is_dir() else []
-    if not steps:
+    found = sorted(p.parent for p in path.rglob(CONFIG_FILE)) if path.is_dir() else []
+    runs = sorted({folder.parent for folder in found})
+    if not found:
         raise ValueError(f"path must be a checkpoint folder (holding {CONFIG_FILE}) or contain one; got {path}")
-    return steps[-1]
+    if len(runs) > 1:
+        names = ", ".join(str(run.relative_to(path)) for run in runs)
+        raise ValueError(f"path holds {len(runs)} checkpoints ({names}); name one of them; got {path}")
+    return found[-1]
 
 
 def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:
@@ -94,7 +103,7 @@ def load_config(path: str | pathlib.Path) -> dict[str, Any]:
 
 def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
     """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
-    module = quiet_import(_NETWORK_MODULES[algo])
+    module = importlib.import_module(_NETWORK_MODULES[algo])
     return module.make_inference_fn(networks)(tuple(params[:2]), deterministic=deterministic)
 
 

@@ -4,24 +4,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.training.acme import running_statistics, specs  # noqa: E402
 
-from quadsim_jax import checkpoint, networks
-from quadsim_jax.brax_env import quiet_import
-
-running_statistics = quiet_import("brax.training.acme.running_statistics")
-specs = quiet_import("brax.training.acme.specs")
+from quadsim_jax.agents import checkpoint, networks
 
 SMALL = {"policy_hidden_layer_sizes": (16, 16), "value_hidden_layer_sizes": (8,)}
 OPTIONS = [
     {"odd_policy": True},
     {"per_axis_policy": True},
     {"odd_policy": True, "per_axis_policy": True},
-    {"odd_policy": True, "per_axis_policy": True, "distribution_type": "normal", "noise_std_type": "log", "init_noise_std": 0.3},
+    {
+        "odd_policy": True,
+        "per_axis_policy": True,
+        "distribution_type": "normal",
+        "noise_std_type": "log",
+        "init_noise_std": 0.3,
+    },
 ]
 
 
-def _policy(options, key=jax.random.PRNGKey(0)):
+def _policy(options, key=None):
     """A random policy and a normaliser fitted to data with a nonzero mean (so the symmetry must survive it)."""
+    key = jax.random.PRNGKey(0) if key is None else key
     nets = networks.make_ppo_networks(6, 3, preprocess_observations_fn=running_statistics.normalize, **SMALL, **options)
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     normaliser = running_statistics.update(normaliser, 0.7 + 2.0 * jax.random.normal(key, (512, 6)))
@@ -86,10 +90,16 @@ def test_invalid_per_axis_settings_raise():
 
 def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
     options = {"odd_policy": True, "per_axis_policy": True}
-    nets = checkpoint.network_factory("ppo", **SMALL, **options)(6, 3, preprocess_observations_fn=running_statistics.normalize)
+    nets = checkpoint.network_factory("ppo", **SMALL, **options)(
+        6, 3, preprocess_observations_fn=running_statistics.normalize
+    )
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     normaliser = running_statistics.update(normaliser, 0.5 + jax.random.normal(jax.random.PRNGKey(4), (256, 6)))
-    params = (normaliser, nets.policy_network.init(jax.random.PRNGKey(5)), nets.value_network.init(jax.random.PRNGKey(6)))
+    params = (
+        normaliser,
+        nets.policy_network.init(jax.random.PRNGKey(5)),
+        nets.value_network.init(jax.random.PRNGKey(6)),
+    )
     folder = checkpoint.save(tmp_path, 7, params, "ppo", {**SMALL, **options}, True, 6, 3)
     assert checkpoint.load_config(folder)["network_factory_kwargs"]["per_axis_policy"] is True
     policy = checkpoint.load_policy(folder)

@@ -15,7 +15,9 @@ def _noise(key, params):
     """The env's documented draw order: key, k_process, k_measure = split(state.key, 3)."""
     _, k_process, k_measure = jax.random.split(key, 3)
     w = params.process_noise_mean + jnp.sqrt(params.process_noise_var) * jax.random.normal(k_process, (6,), jnp.float64)
-    v = params.measurement_noise_mean + jnp.sqrt(params.measurement_noise_var) * jax.random.normal(k_measure, (6,), jnp.float64)
+    v = params.measurement_noise_mean + jnp.sqrt(params.measurement_noise_var) * jax.random.normal(
+        k_measure, (6,), jnp.float64
+    )
     return np.asarray(w), np.asarray(v)
 
 

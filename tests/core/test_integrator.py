@@ -8,7 +8,16 @@ from scipy.integrate import solve_ivp
 
 import quadsim_jax
 from quadsim_jax import dynamics
-from quadsim_jax.integrators import DOPRI5, EULER, RK4, TABLEAUX, ButcherTableau, integrate, rk_step, second_order_rk_step
+from quadsim_jax.integrators import (
+    DOPRI5,
+    EULER,
+    RK4,
+    TABLEAUX,
+    ButcherTableau,
+    integrate,
+    rk_step,
+    second_order_rk_step,
+)
 
 INERTIA = np.array([0.0213, 0.02217, 0.0282])
 
@@ -18,7 +27,14 @@ def numpy_nonlinear_field(x, u, inertia=INERTIA):
     ixx, iyy, izz = inertia
     p, q, r = x[1], x[3], x[5]
     return np.array(
-        [p, ((iyy - izz) * q * r + u[0]) / ixx, q, ((izz - ixx) * p * r + u[1]) / iyy, r, ((ixx - iyy) * p * q + u[2]) / izz]
+        [
+            p,
+            ((iyy - izz) * q * r + u[0]) / ixx,
+            q,
+            ((izz - ixx) * p * r + u[1]) / iyy,
+            r,
+            ((ixx - iyy) * p * q + u[2]) / izz,
+        ]
     )
 
 
@@ -115,7 +131,9 @@ def test_measured_convergence_order_on_nonlinear_model(tableau, order):
 
 def _episode_against_dop853(dtype_x64):
     with jax.enable_x64(dtype_x64):
-        env = quadsim_jax.make(nonlinear=True, terminate_on_soft_limit=False, initial_state=[0.3, 1.0, -0.2, -2.0, 0.1, 3.0])
+        env = quadsim_jax.make(
+            nonlinear=True, terminate_on_soft_limit=False, initial_state=[0.3, 1.0, -0.2, -2.0, 0.1, 3.0]
+        )
         actions = jax.random.uniform(jax.random.key(3), (env.config.episode_steps, 3), minval=-0.4, maxval=0.4)
         state = env.reset(jax.random.key(0))
         step = jax.jit(env.step)
@@ -125,7 +143,14 @@ def _episode_against_dop853(dtype_x64):
         for a in actions:
             state = step(state, a)
             u = np.asarray(a, dtype=np.float64) * u_limit
-            sol = solve_ivp(lambda t, y: numpy_nonlinear_field(y, u), (0.0, env.config.dt), x, method="DOP853", rtol=1e-12, atol=1e-12)
+            sol = solve_ivp(
+                lambda t, y: numpy_nonlinear_field(y, u),  # noqa: B023
+                (0.0, env.config.dt),
+                x,
+                method="DOP853",
+                rtol=1e-12,
+                atol=1e-12,
+            )
             x = sol.y[:, -1]
             x[::2] = np.mod(x[::2] + np.pi, 2 * np.pi) - np.pi
             diff = np.asarray(state.x, dtype=np.float64) - x
@@ -143,7 +168,9 @@ def test_full_episode_matches_dop853_under_random_held_torques(x64, tol):
 
 def test_linear_model_matches_closed_form():
     with jax.enable_x64(True):
-        env = quadsim_jax.make(nonlinear=False, terminate_on_soft_limit=False, initial_state=[0.2, 1.5, -0.4, -0.5, 0.1, 0.3])
+        env = quadsim_jax.make(
+            nonlinear=False, terminate_on_soft_limit=False, initial_state=[0.2, 1.5, -0.4, -0.5, 0.1, 0.3]
+        )
         state = env.reset(jax.random.key(0))
         a = jnp.array([0.05, -0.03, 0.08])
         steps = 100

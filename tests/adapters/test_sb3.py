@@ -13,8 +13,8 @@ torch = pytest.importorskip("torch")
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor  # noqa: E402
 
-from quadsim_jax.gym_env import QuadSimGymEnv  # noqa: E402
-from quadsim_jax.sb3_vec_env import QuadSimVecEnv  # noqa: E402
+from quadsim_jax.adapters.gymnasium import QuadSimGymEnv  # noqa: E402
+from quadsim_jax.adapters.sb3 import QuadSimVecEnv  # noqa: E402
 
 SHORT = {"t_end": 0.2}  # 10 steps per episode
 
@@ -113,7 +113,7 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path):
     from train.sb3_agents import main
 
     out = tmp_path / "sb3"
-    argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear deterministic", "--out", str(out)]
+    argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(out)]
     assert main("sb3", argv + ["--timing-repeats", "1"]) == 0
     for name in ("a2c.zip", "comparison.md", "comparison.csv", "figure2.png", "training.json"):
         assert os.path.exists(out / name)

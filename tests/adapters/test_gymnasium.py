@@ -11,15 +11,14 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from quadsim_jax import make
-from quadsim_jax.gym_env import VARIANTS, QuadSimGymEnv, QuadSimVectorEnv, register_envs
+from quadsim_jax.adapters.gymnasium import QuadSimGymEnv, QuadSimVectorEnv
+from quadsim_jax.variants import VARIANTS, register_gymnasium
 
-register_envs()
+register_gymnasium()
 SHORT = {"t_end": 0.2}  # 10 steps per episode
 
 
-@pytest.mark.parametrize(
-    "env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"]
-)
+@pytest.mark.parametrize("env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"])
 def test_gymnasium_check_env_passes_without_warnings(env_id):
     env = gymnasium.make(env_id, disable_env_checker=True).unwrapped
     with warnings.catch_warnings():
@@ -29,11 +28,11 @@ def test_gymnasium_check_env_passes_without_warnings(env_id):
 
 def test_registered_ids_build_their_variant_and_pass_keywords_through():
     assert len(VARIANTS) == 4
-    for env_id, settings in VARIANTS.items():
-        env = gymnasium.make(env_id, t_end=1.0, inertia=(0.01, 0.02, 0.03)).unwrapped
+    for variant in VARIANTS:
+        env = gymnasium.make(variant.gym_id, t_end=1.0, inertia=(0.01, 0.02, 0.03)).unwrapped
         assert isinstance(env, QuadSimGymEnv)
         config = env.env.config
-        assert (config.nonlinear, config.stochastic) == (settings["nonlinear"], settings["stochastic"])
+        assert (config.nonlinear, config.stochastic) == (variant.nonlinear, variant.stochastic)
         assert env.env.config.episode_steps == 50
         np.testing.assert_allclose(np.asarray(env.env.params.inertia), [0.01, 0.02, 0.03], rtol=1e-6)
     vec = gymnasium.make_vec("quadsim_jax/LinearStochastic-v0", num_envs=3, t_end=1.0)
@@ -108,10 +107,11 @@ def test_vector_env_matches_gymnasium_sync_vector_env_next_step_autoreset():
     np.testing.assert_allclose(obs_a, obs_b, rtol=1e-5, atol=1e-5)
     rng = np.random.default_rng(1)
     ended = autoresets = 0
+    ended_now = np.zeros(3, bool)
     for _ in range(30):
         actions = rng.uniform(-1, 1, (3, 3)).astype(np.float32)
         actions[0] = 1.0  # env 0 terminates early on the low rate limit
-        was_done = ended_now if _ else np.zeros(3, bool)
+        was_done = ended_now
         obs_a, rew_a, term_a, trunc_a, info_a = ours.step(actions)
         obs_b, rew_b, term_b, trunc_b, _ = reference.step(actions)
         np.testing.assert_allclose(obs_a, obs_b, rtol=1e-4, atol=1e-4)

@@ -1,0 +1,31 @@
+"""Evaluation: the paper's step test and its robust battery, tables and figures."""
+
+from quadsim_jax.evaluation.figures import plot_responses, response_figure, training_curve_figure
+from quadsim_jax.evaluation.paper import (
+    ALL_VARIANTS,
+    EvalResult,
+    PolicyLike,
+    evaluate,
+    evaluate_robust,
+    paper_envs,
+    resolve_policy,
+    robust_envs,
+)
+from quadsim_jax.evaluation.tables import FLAGS, summarize, write_tables
+
+__all__ = [
+    "ALL_VARIANTS",
+    "FLAGS",
+    "EvalResult",
+    "PolicyLike",
+    "evaluate",
+    "evaluate_robust",
+    "paper_envs",
+    "plot_responses",
+    "resolve_policy",
+    "response_figure",
+    "robust_envs",
+    "summarize",
+    "training_curve_figure",
+    "write_tables",
+]

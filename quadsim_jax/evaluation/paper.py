@@ -1,0 +1,130 @@
+"""The paper's step test (Table 3) and its robust extension for any `Policy`.
+
+- `evaluate(policy)`: the paper's test on the four variants, one episode each.
+- `evaluate_robust(policy, num_episodes=...)`: random references, initial attitudes and noise seeds per variant.
+
+Results are keyed by variant name (`quadsim_jax.variants`). A policy argument is a `Policy` or a factory
+`env -> Policy` (for controllers built from an env's model). Metrics are those of `quadsim_jax.metrics` on
+phi by default; computation time is the wall time of one compiled episode rollout (compilation excluded), the
+median over `timing_repeats` calls.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from quadsim_jax import metrics as metrics_lib
+from quadsim_jax import variants as variants_lib
+from quadsim_jax.env import QuadSimEnv, make_paper_eval
+from quadsim_jax.evaluation.tables import summarize
+from quadsim_jax.rollout import Policy, Trajectory, rollout
+
+ALL_VARIANTS = variants_lib.NAMES
+
+PolicyLike = Policy | Callable[[QuadSimEnv], Policy]
+
+
+class EvalResult(NamedTuple):
+    """Trajectories (batched in robust mode), per-episode metrics and their summary for one variant."""
+
+    trajectory: Trajectory
+    metrics: dict[str, np.ndarray]  # metric or flag -> () or (num_episodes,)
+    summary: dict[str, tuple[float, float, int]]  # metric or flag fraction -> (mean, 95 % CI half-width, n)
+
+
+def paper_envs(variants=ALL_VARIANTS, **env_kwargs: Any) -> dict[str, QuadSimEnv]:
+    """The paper's evaluation env for each named variant; `env_kwargs` go to `make_paper_eval`."""
+    return {v.name: make_paper_eval(v.nonlinear, v.stochastic, **env_kwargs) for v in variants_lib.select(variants)}
+
+
+def robust_envs(variants=ALL_VARIANTS, **env_kwargs: Any) -> dict[str, QuadSimEnv]:
+    """The paper's envs with a random reference and a random initial attitude at every reset."""
+    kwargs = {"reference_mode": "random", "random_initial_attitude": True, **env_kwargs}
+    return paper_envs(variants, **kwargs)
+
+
+def resolve_policy(policy: PolicyLike, env: QuadSimEnv) -> Policy:
+    """The `Policy` itself, or the one a factory builds for `env`."""
+    if isinstance(policy, Policy):
+        return policy
+    if callable(policy):
+        built = policy(env)
+        if not isinstance(built, Policy):
+            raise ValueError(f"policy factory must return a quadsim_jax.Policy; got {type(built).__name__}")
+        return built
+    raise ValueError(f"policy must be a quadsim_jax.Policy or a callable env -> Policy; got {type(policy).__name__}")
+
+
+def evaluate(
+    policy: PolicyLike,
+    key: jax.Array | None = None,
+    variants=ALL_VARIANTS,
+    axis: int = 0,
+    num_steps: int | None = None,
+    timing_repeats: int = 3,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, EvalResult]:
+    """The paper's step test: one episode per variant, metrics on state entry `axis` (0 = phi)."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    envs = paper_envs(variants, **(env_kwargs or {}))
+    results = {}
+    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        run = jax.jit(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps))
+        trajectory, seconds = _timed(run, variant_key, timing_repeats)
+        results[name] = _result(trajectory, axis, seconds)
+    return results
+
+
+def evaluate_robust(
+    policy: PolicyLike,
+    key: jax.Array | None = None,
+    num_episodes: int = 100,
+    variants=ALL_VARIANTS,
+    axis: int = 0,
+    num_steps: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, EvalResult]:
+    """`num_episodes` episodes per variant with random references, initial attitudes and noise seeds.
+
+    Computation time is the compiled batch's wall time divided by `num_episodes`.
+    """
+    if num_episodes < 2:
+        raise ValueError(f"num_episodes must be at least 2 for a confidence interval; got {num_episodes}")
+    key = jax.random.PRNGKey(0) if key is None else key
+    envs = robust_envs(variants, **(env_kwargs or {}))
+    results = {}
+    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        run = jax.jit(jax.vmap(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps)))
+        keys = jax.random.split(variant_key, num_episodes)
+        trajectory, seconds = _timed(run, keys, 1)
+        results[name] = _result(trajectory, axis, seconds / num_episodes)
+    return results
+
+
+def _episode_fn(env: QuadSimEnv, policy: Policy, num_steps: int | None) -> Callable[[jax.Array], Trajectory]:
+    """`key -> Trajectory` of one episode of `policy` on `env`."""
+    return lambda key: rollout(env, policy, key, num_steps)[0]
+
+
+def _timed(fn, arg, repeats):
+    out = jax.block_until_ready(fn(arg))
+    times = []
+    for _ in range(max(1, repeats)):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(arg))
+        times.append(time.perf_counter() - start)
+    return out, statistics.median(times)
+
+
+def _result(trajectory: Trajectory, axis: int, seconds: float) -> EvalResult:
+    values = metrics_lib.episode_metrics(trajectory, axis=axis, computation_time=seconds)
+    values["terminated"] = jnp.any(trajectory.terminated, axis=-1)
+    values = {k: np.asarray(v) for k, v in values.items()}
+    return EvalResult(trajectory, values, summarize(values))

@@ -1,0 +1,447 @@
+"""Offscreen renderer of quadcopter attitude frames: NumPy states in, (H, W, 3) uint8 RGB images out, drawn on
+one reused matplotlib `Figure` with an Agg canvas (no pyplot, no global backend) by blitting only the moving
+artists over a cached background. The quadcopter is seen by a fixed oblique orthographic camera in the paper's
+earth frame (NED: x north, y east, z down), posed by the body-to-earth rotation R = Rz(psi) Ry(theta) Rx(phi)
+of section II.A; its arms lie on the body x- and y-axes (the paper's modelling assumption, and the geometry of
+its mixing U1 = db(w4^2 - w2^2), U2 = db(w1^2 - w3^2)), so rotor 1 is at +x, 2 at +y, 3 at -x and 4 at -y;
+rotors 1 and 3 spin counter-clockwise seen from above and 2 and 4 clockwise, the spins whose reaction torques
+give U3 = k(w1^2 + w3^2 - w2^2 - w4^2). A faint ghost shows the reference attitude, and a text block gives the
+time, the wrapped angle errors (reference - x) and the torques. `render_trajectory` renders an episode,
+`save_gif` writes frames to an animated GIF and `show` puts a frame in an interactive window where a display
+exists.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
+from matplotlib.figure import Figure
+from matplotlib.transforms import IdentityTransform
+
+ROTOR_DIRECTIONS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
+AXIS_COLORS = ((0.85, 0.1, 0.1), (0.1, 0.65, 0.1), (0.1, 0.25, 0.9))
+
+_CIRCLE_POINTS = 33
+_ARC_POINTS = 17
+_BACKGROUND = (1.0, 1.0, 1.0)
+_ARM_COLOR = (0.2, 0.2, 0.2)
+_ROTOR_COLOR = (0.25, 0.3, 0.4)
+_SPIN_COLOR = (0.85, 0.45, 0.0)
+_GHOST_MIX = 0.78
+
+
+def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
+    """(3, 3) body-to-earth rotation of the paper's section II.A (ZYX Euler angles), in NumPy."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wraps angles to [-pi, pi)."""
+    return np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
+
+
+def camera_basis(azimuth: float, elevation: float) -> np.ndarray:
+    """(3, 3) rows: screen-right, screen-up and towards-viewer unit vectors in earth (NED) coordinates."""
+    towards = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), -np.sin(elevation)])
+    right = np.cross([0.0, 0.0, -1.0], towards)
+    right /= np.linalg.norm(right)
+    return np.stack([right, np.cross(towards, right), towards])
+
+
+def _mix(color, amount: float) -> tuple[float, float, float]:
+    """`color` blended towards the background by `amount` in [0, 1]."""
+    return tuple(float(c + (b - c) * amount) for c, b in zip(color, _BACKGROUND))
+
+
+class _GlyphAtlas:
+    """Monospace glyph coverage bitmaps rendered once by matplotlib, composited into frames with NumPy."""
+
+    def __init__(self, fontsize: float, dpi: int):
+        """Renders printable ASCII one glyph per cell at whole-pixel origins and crops a common cell."""
+        chars = [chr(i) for i in range(32, 127)]
+        spacing, height, base = (
+            int(3 * fontsize * dpi / 72),
+            int(3 * fontsize * dpi / 72),
+            int(fontsize * dpi / 72),
+        )
+        figure = Figure(figsize=(len(chars) * spacing / dpi, height / dpi), dpi=dpi, facecolor="white")
+        canvas = FigureCanvasAgg(figure)
+        origin = spacing // 3
+        for i, char in enumerate(chars):
+            figure.text(
+                i * spacing + origin,
+                base,
+                char,
+                transform=IdentityTransform(),
+                family="monospace",
+                fontsize=fontsize,
+                va="baseline",
+                ha="left",
+                color="black",
+            )
+        canvas.draw()
+        coverage = 1.0 - np.asarray(canvas.buffer_rgba())[..., :3].min(axis=-1) / 255.0
+        renderer = canvas.get_renderer()
+        width = renderer.get_text_width_height_descent("0" * 10, figure.texts[0].get_fontproperties(), False)[0]
+        self.advance = max(round(width / 10.0), 1)
+        rows = np.nonzero(coverage.any(axis=1))[0]
+        cells = coverage.reshape(height, len(chars), spacing).transpose(1, 0, 2)
+        cols = np.nonzero(cells.any(axis=(0, 1)))[0]
+        self.line = int(rows.max() - rows.min() + 2)
+        self.left = int(cols.min() - origin)
+        self.glyphs = cells[:, rows.min() : rows.max() + 1, cols.min() : cols.max() + 1].astype(np.float32)
+        self.index = {char: i for i, char in enumerate(chars)}
+
+    def coverage(self, lines: list[str]) -> np.ndarray:
+        """(rows, cols) float32 coverage in [0, 1] of left-aligned text lines, origin at the first cell."""
+        glyph_h, glyph_w = self.glyphs.shape[1:]
+        cols = (max(len(line) for line in lines) - 1) * self.advance + glyph_w
+        block = np.zeros((len(lines) * self.line, cols), dtype=np.float32)
+        unknown = self.index["?"]
+        for r, line in enumerate(lines):
+            top = r * self.line
+            for c, char in enumerate(line):
+                if char == " ":
+                    continue
+                glyph = self.glyphs[self.index.get(char, unknown)]
+                left = c * self.advance
+                view = block[top : top + glyph_h, left : left + glyph_w]
+                np.maximum(view, glyph, out=view)
+        return block
+
+
+class AttitudeRenderer:
+    """Renders attitude frames on one reused offscreen matplotlib figure."""
+
+    def __init__(
+        self,
+        width: int = 480,
+        height: int = 360,
+        arm: float = 0.243,
+        rotor_radius: float | None = None,
+        axis_length: float | None = None,
+        arm_angle: float = 0.0,
+        azimuth: float = np.deg2rad(-150.0),
+        elevation: float = np.deg2rad(28.0),
+        w_max: float = 494.27,
+        dpi: int = 100,
+    ):
+        """Builds figure, artists and cached background; `arm_angle` turns the arms about body z (rad, m)."""
+        self.width, self.height = int(width), int(height)
+        self.arm = float(arm)
+        self.rotor_radius = 0.42 * self.arm if rotor_radius is None else float(rotor_radius)
+        self.axis_length = 1.7 * self.arm if axis_length is None else float(axis_length)
+        self.w_max = float(w_max)
+        self.camera = camera_basis(azimuth, elevation)
+        c, s = np.cos(arm_angle), np.sin(arm_angle)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.rotor_centers = self.arm * ROTOR_DIRECTIONS @ turn.T
+        diagonal = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, np.sqrt(2.0)]]) / np.sqrt(2.0)
+        self._label_points = self.rotor_centers + 1.3 * self.rotor_radius * ROTOR_DIRECTIONS @ (turn @ diagonal).T
+        angles = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_POINTS)
+        circle = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
+        self._discs = self.rotor_centers[:, None, :] + self.rotor_radius * circle[None]
+        self._arcs, self._heads = self._spin_marks()
+        half_height = 1.12 * max(self.arm + self.rotor_radius, self.axis_length)
+        half_width = half_height * self.width / self.height
+        self.center_2d = np.array([0.25 * half_width, -0.08 * half_height])
+        self.xlim = (-half_width, half_width)
+        self.ylim = (-half_height, half_height)
+
+        self.figure = Figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi, facecolor=_BACKGROUND)
+        self.canvas = FigureCanvasAgg(self.figure)
+        ax = self.figure.add_axes((0.0, 0.0, 1.0, 1.0))
+        ax.set_axis_off()
+        ax.set_xlim(*self.xlim)
+        ax.set_ylim(*self.ylim)
+        self.axes = ax
+        ground = self.project(1.35 * (self.arm + self.rotor_radius) * circle)
+        ax.plot(ground[:, 0], ground[:, 1], color=(0.82, 0.82, 0.82), lw=1.0, ls=(0, (4, 3)))
+        north = self.project(np.array([[0.0, 0.0, 0.0], [1.35 * (self.arm + self.rotor_radius), 0.0, 0.0]]))
+        ax.plot(north[:, 0], north[:, 1], color=(0.82, 0.82, 0.82), lw=1.0)
+        ax.text(north[1, 0], north[1, 1], " N", color=(0.6, 0.6, 0.6), fontsize=8, va="center")
+        ax.text(
+            0.985,
+            0.02,
+            "body axes: x red, y green, z blue (NED)\nfaint: reference attitude",
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color=(0.45, 0.45, 0.45),
+        )
+
+        self._ghost_lines = LineCollection([], animated=True, capstyle="round", joinstyle="round")
+        self._discs_fill = PolyCollection([], animated=True, edgecolors="none")
+        self._lines = LineCollection([], animated=True, capstyle="round", joinstyle="round")
+        for artist in (self._ghost_lines, self._discs_fill, self._lines):
+            ax.add_collection(artist, autolim=False)
+        self._atlas = _GlyphAtlas(8.0, dpi)
+        self._text_origin = (round(0.015 * self.height) + 2, round(0.015 * self.width) + 2)
+        self._text_color = np.array([25.0, 25.0, 25.0], dtype=np.float32)
+        self._label_color = np.array([90.0, 90.0, 110.0], dtype=np.float32)
+        self._ghost_style = self._styles(ghost=True)
+        self._style = self._styles(ghost=False)
+        self.canvas.draw()
+        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
+
+    def _spin_marks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(4, n, 3) spin arcs and (4, 3, 3) arrowheads in the body frame, turning as each rotor spins."""
+        radius = 0.68 * self.rotor_radius
+        sweep = np.linspace(0.0, 1.3 * np.pi, _ARC_POINTS)
+        arcs, heads = [], []
+        for center, spin in zip(self.rotor_centers, SPIN):
+            angle = 0.35 * np.pi + spin * sweep
+            arcs.append(center + radius * np.stack([np.cos(angle), np.sin(angle), 0.0 * angle], axis=-1))
+            end = angle[-1]
+            tip = center + radius * np.array([np.cos(end), np.sin(end), 0.0])
+            tangent = spin * np.array([-np.sin(end), np.cos(end), 0.0])
+            outward = np.array([np.cos(end), np.sin(end), 0.0])
+            size = 0.32 * self.rotor_radius
+            back = tip - size * tangent
+            heads.append(np.stack([back + 0.55 * size * outward, tip, back - 0.55 * size * outward]))
+        return np.array(arcs), np.array(heads)
+
+    def _styles(self, ghost: bool) -> dict[str, np.ndarray]:
+        """Per-polyline colours and widths, in the order `_polylines` returns them."""
+        amount = _GHOST_MIX if ghost else 0.0
+        colors = (
+            [_mix(_ARM_COLOR, amount)] * 4
+            + [_mix(_ROTOR_COLOR, amount)] * 4
+            + [_mix(_SPIN_COLOR, amount)] * 8
+            + [_mix(c, amount) for c in AXIS_COLORS]
+        )
+        widths = [5.0] * 4 + [1.2] * 4 + [1.3] * 8 + [2.2] * 3
+        if ghost:
+            widths = [0.8 * w for w in widths]
+        rgba = np.ones((len(colors), 4))
+        rgba[:, :3] = colors
+        return {"colors": rgba, "widths": np.array(widths)}
+
+    def _polylines(self, rotation: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """Screen polylines of arms, rotor rims, spin marks and body axes, and the depth of each."""
+        origin = np.zeros((1, 3))
+        arms = [np.concatenate([origin, c[None]]) for c in self.rotor_centers]
+        axes = [np.concatenate([origin, self.axis_length * e[None]]) for e in np.eye(3)]
+        body = arms + list(self._discs) + list(self._arcs) + list(self._heads) + axes
+        sizes = [len(p) for p in body]
+        world = np.concatenate(body) @ rotation.T
+        view = world @ self.camera.T
+        screen = view[:, :2] + self.center_2d
+        splits = np.cumsum(sizes)[:-1]
+        depth = np.array([d.mean() for d in np.split(view[:, 2], splits)])
+        return np.split(screen, splits), depth
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2) screen (data) coordinates of (N, 3) earth-frame points relative to the drone's centre."""
+        return np.asarray(points, dtype=np.float64) @ self.camera[:2].T + self.center_2d
+
+    def body_axes_2d(self, phi: float, theta: float, psi: float) -> np.ndarray:
+        """(3, 2) screen coordinates of the tips of the body x, y and z axes at attitude (phi, theta, psi)."""
+        return self.project(self.axis_length * rotation_matrix(phi, theta, psi).T)
+
+    def rotors_2d(self, phi: float, theta: float, psi: float) -> tuple[np.ndarray, np.ndarray]:
+        """Screen coordinates of the rotor centres (4, 2) and of their spin arcs (4, n, 2), tail to head."""
+        rotation = rotation_matrix(phi, theta, psi)
+        return self.project(self.rotor_centers @ rotation.T), self.project(self._arcs @ rotation.T)
+
+    def to_pixels(self, points_2d: np.ndarray) -> np.ndarray:
+        """(N, 2) pixel (column, row) positions of (N, 2) screen coordinates, row 0 at the top."""
+        p = np.atleast_2d(np.asarray(points_2d, dtype=np.float64))
+        col = (p[:, 0] - self.xlim[0]) / (self.xlim[1] - self.xlim[0]) * self.width
+        row = (self.ylim[1] - p[:, 1]) / (self.ylim[1] - self.ylim[0]) * self.height
+        return np.stack([col, row], axis=-1)
+
+    def _set_drone(self, collection: LineCollection, rotation: np.ndarray, style: dict[str, np.ndarray]):
+        """Poses one quadcopter's polylines, drawn far to near with the body axes on top."""
+        lines, depth = self._polylines(rotation)
+        order = np.concatenate([np.argsort(depth[:-3], kind="stable"), np.arange(len(depth) - 3, len(depth))])
+        collection.set_segments([lines[i] for i in order])
+        collection.set_color(style["colors"][order])
+        collection.set_linewidth(style["widths"][order])
+        return lines
+
+    def frame(
+        self,
+        x: np.ndarray,
+        reference: np.ndarray,
+        time: float,
+        torque: np.ndarray,
+        spin: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(H, W, 3) uint8 RGB image of `x` with a ghost at `reference`; `spin`: (4,) rotor speeds, rad/s."""
+        x = np.asarray(x, dtype=np.float64)
+        reference = np.asarray(reference, dtype=np.float64)
+        torque = np.asarray(torque, dtype=np.float64).reshape(3)
+        rotation = rotation_matrix(*x[0::2])
+        self._set_drone(self._ghost_lines, rotation_matrix(*reference[0::2]), self._ghost_style)
+        lines = self._set_drone(self._lines, rotation, self._style)
+        self._discs_fill.set_verts(lines[4:8])
+        level = np.full(4, 0.35) if spin is None else np.clip(np.asarray(spin, dtype=np.float64) / self.w_max, 0, 1)
+        fill = np.empty((4, 4))
+        fill[:, :3] = _ROTOR_COLOR
+        fill[:, 3] = 0.06 + 0.5 * level
+        self._discs_fill.set_facecolor(fill)
+        error = wrap_angle(reference[0::2] - x[0::2])
+        text = (
+            f"t      {float(time):8.3f} s\n"
+            f"e_phi  {error[0]:+8.4f} rad\n"
+            f"e_th   {error[1]:+8.4f} rad\n"
+            f"e_psi  {error[2]:+8.4f} rad\n"
+            f"U1     {torque[0]:+8.4f} N m\n"
+            f"U2     {torque[1]:+8.4f} N m\n"
+            f"U3     {torque[2]:+8.4f} N m"
+        )
+        if spin is not None:
+            text += "\nw " + " ".join(f"{w:4.0f}" for w in np.asarray(spin, dtype=np.float64)) + " rad/s"
+        self.canvas.restore_region(self._background)
+        for artist in (self._ghost_lines, self._discs_fill, self._lines):
+            self.axes.draw_artist(artist)
+        image = np.array(self.canvas.buffer_rgba())[..., :3]
+        self._draw_text(image, text.split("\n"))
+        self._draw_labels(image, rotation)
+        return image
+
+    def _draw_labels(self, image: np.ndarray, rotation: np.ndarray) -> None:
+        """Composites the rotor numbers 1 to 4 just outside each rotor rim."""
+        centers = self.to_pixels(self.project(self._label_points @ rotation.T))
+        glyph_h, glyph_w = self._atlas.glyphs.shape[1:]
+        for number, (col, row) in enumerate(centers, start=1):
+            alpha = self._atlas.glyphs[self._atlas.index[str(number)]]
+            top, left = (
+                round(row - glyph_h / 2),
+                round(col - self._atlas.left - self._atlas.advance / 2),
+            )
+            if top < 0 or left < 0 or top + glyph_h > self.height or left + glyph_w > self.width:
+                continue
+            region = image[top : top + glyph_h, left : left + glyph_w].astype(np.float32)
+            region += alpha[..., None] * (self._label_color - region)
+            image[top : top + glyph_h, left : left + glyph_w] = np.rint(region).astype(np.uint8)
+
+    def _draw_text(self, image: np.ndarray, lines: list[str]) -> None:
+        """Composites text lines into `image` in place at the top-left text origin."""
+        alpha = self._atlas.coverage(lines)
+        top, left = self._text_origin
+        alpha = alpha[: max(self.height - top, 0), : max(self.width - left, 0)]
+        rows, cols = alpha.shape
+        region = image[top : top + rows, left : left + cols].astype(np.float32)
+        a = alpha[..., None]
+        region += a * (self._text_color - region)
+        image[top : top + rows, left : left + cols] = np.rint(region).astype(np.uint8)
+
+
+def render_trajectory(
+    x: np.ndarray,
+    reference: np.ndarray,
+    time: np.ndarray,
+    torque: np.ndarray,
+    stride: int = 1,
+    renderer: AttitudeRenderer | None = None,
+    spin: np.ndarray | None = None,
+) -> np.ndarray:
+    """(len(range(0, T + 1, stride)), H, W, 3) frames of an episode; torque (T, 3) is zero-padded at t = 0."""
+    x = np.asarray(x, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    time = np.asarray(time, dtype=np.float64)
+    torque = np.asarray(torque, dtype=np.float64)
+    steps = len(x)
+    if reference.shape != x.shape or x.ndim != 2 or x.shape[1] != 6 or time.shape != (steps,):
+        raise ValueError(
+            f"x, reference must be (T + 1, 6), time (T + 1,); got {x.shape}, {reference.shape}, {time.shape}"
+        )
+    if torque.shape == (steps - 1, 3):
+        torque = np.concatenate([np.zeros((1, 3)), torque])
+    elif torque.shape != (steps, 3):
+        raise ValueError(f"torque must be (T, 3) = {(steps - 1, 3)} (or already padded); got {torque.shape}")
+    if spin is not None:
+        spin = np.asarray(spin, dtype=np.float64)
+        if spin.shape == (steps - 1, 4):
+            spin = np.concatenate([spin[:1], spin])
+        elif spin.shape != (steps, 4):
+            raise ValueError(f"spin must be (T, 4) or (T + 1, 4); got {spin.shape}")
+    if int(stride) < 1:
+        raise ValueError(f"stride must be a positive whole number; got {stride!r}")
+    renderer = AttitudeRenderer() if renderer is None else renderer
+    indices = range(0, steps, int(stride))
+    frames = np.empty((len(indices), renderer.height, renderer.width, 3), dtype=np.uint8)
+    for n, i in enumerate(indices):
+        frames[n] = renderer.frame(x[i], reference[i], time[i], torque[i], None if spin is None else spin[i])
+    return frames
+
+
+def save_gif(frames: np.ndarray, path, fps: float = 25.0) -> None:
+    """Writes (N, H, W, 3) uint8 frames to `path` as a looping GIF at `fps`, all on one shared palette."""
+    from PIL import Image
+
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) == 0:
+        raise ValueError(f"frames must be a non-empty (N, H, W, 3) array; got shape {frames.shape}")
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    sample = frames[np.unique(np.linspace(0, len(frames) - 1, 4).astype(int))]
+    palette = Image.fromarray(np.concatenate(list(sample), axis=0)).quantize(255, method=Image.Quantize.MEDIANCUT)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    duration = max(round(1000.0 / float(fps)), 10)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0, disposal=1)
+
+
+_window: dict = {}
+
+
+def _has_display() -> bool:
+    """Whether a windowing system is reachable (always assumed on Windows and macOS)."""
+    if sys.platform in ("win32", "darwin"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _interactive_backends() -> set[str]:
+    """Lower-case names of matplotlib's built-in interactive backends."""
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+
+        return {b.lower() for b in backend_registry.list_builtin(BackendFilter.INTERACTIVE)}
+    except ImportError:
+        from matplotlib import rcsetup
+
+        return {b.lower() for b in rcsetup.interactive_bk}
+
+
+def show(frame: np.ndarray) -> None:
+    """Shows an (H, W, 3) frame in a reused interactive matplotlib window; RuntimeError without a display."""
+    advice = 'no display is available for render_mode="human"; use render_mode="rgb_array" and save the frames'
+    if not _has_display():
+        raise RuntimeError(f"{advice} (neither DISPLAY nor WAYLAND_DISPLAY is set)")
+    import matplotlib.pyplot as plt
+
+    backend = plt.get_backend().lower()
+    if backend not in _interactive_backends():
+        raise RuntimeError(f"{advice} (matplotlib's backend {backend!r} is not interactive)")
+    frame = np.asarray(frame)
+    figure = _window.get("figure")
+    if figure is None or not plt.fignum_exists(figure.number):
+        figure = plt.figure("quadsim", figsize=(frame.shape[1] / 100, frame.shape[0] / 100), dpi=100)
+        figure.subplots_adjust(0, 0, 1, 1)
+        ax = figure.add_subplot()
+        ax.set_axis_off()
+        _window["figure"] = figure
+        _window["image"] = ax.imshow(frame)
+        plt.show(block=False)
+    else:
+        _window["image"].set_data(frame)
+    figure.canvas.draw_idle()
+    figure.canvas.flush_events()
+    plt.pause(0.001)

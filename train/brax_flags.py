@@ -1,0 +1,233 @@
+"""The flags of `python -m train {ppo,sac,apg}`: hyperparameters, network shape, run and env settings."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+from typing import Any
+
+from quadsim_jax.agents.ppo import LR_SCHEDULES, PPOConfig
+from quadsim_jax.config import INTEGRATORS, PARAM_DEFAULTS, REFERENCE_MODES, RESET_MODES, EnvConfig
+from quadsim_jax.env import make
+from train.cli import HelpFormatter, Parser, UsageError, versions
+
+ALGORITHMS = ("ppo", "sac", "apg")
+ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
+DISTRIBUTIONS = ("tanh_normal", "normal")
+
+# Termination carries no penalty and every reward is negative, so a soft-limit termination would teach the
+# agent to spin up and end its episodes early: training envs run their full time instead.
+TRAIN_ENV: dict[str, dict[str, Any]] = {
+    "ppo": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 5.0},
+    "sac": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 2.0},
+    "apg": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 2.0},
+}
+
+PPO_HELP = {
+    "num_timesteps": "env steps to train for (per seed)",
+    "num_envs": "parallel training envs per seed (split across local devices)",
+    "learning_rate": "Adam learning rate",
+    "discounting": "discount factor per control step (50 Hz: 0.99 looks ~2 s ahead)",
+    "reward_scaling": "factor on the reward seen by the learner",
+    "normalize_observations": "running mean/std observation normaliser (saved with the policy)",
+    "num_evals": "evaluations (progress lines) over the run, the first before training",
+    "num_eval_envs": "episodes of the paper's test per evaluation during training",
+    "unroll_length": "steps per env per rollout before an update",
+    "batch_size": "sequences per minibatch",
+    "num_minibatches": "minibatches per update epoch",
+    "num_updates_per_batch": "epochs of SGD over each batch of rollouts",
+    "entropy_cost": "entropy bonus weight",
+    "clipping_epsilon": "PPO ratio clipping",
+    "gae_lambda": "GAE lambda",
+    "max_grad_norm": "global gradient-norm clip (0: off)",
+    "learning_rate_schedule": f"one of {', '.join(LR_SCHEDULES)} (ADAPTIVE_KL: brax adapts the lr toward desired_kl)",
+    "desired_kl": "target KL per minibatch for the ADAPTIVE_KL schedule",
+    "learning_rate_schedule_min_lr": "lower lr bound of ADAPTIVE_KL",
+    "learning_rate_schedule_max_lr": "upper lr bound of ADAPTIVE_KL",
+    "max_devices_per_host": "use at most this many local devices (0: all)",
+    "deterministic_eval": "evaluate the policy's mean action",
+}
+PPO_NETWORK: dict[str, tuple[Any, str]] = {
+    "activation": ("swish", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+    "policy_hidden_layer_sizes": ((32,), "policy MLP hidden sizes (per axis: a law of two errors)"),
+    "value_hidden_layer_sizes": ((64, 64), "value MLP hidden sizes"),
+    "distribution": ("tanh_normal", f"policy action distribution, one of {', '.join(DISTRIBUTIONS)}"),
+    "odd_policy": (True, "policy(-obs) = -policy(obs): no torque at zero error, so no steady-state offset"),
+    "per_axis_policy": (True, "each axis' action from its own angle and rate errors (one MLP shared by the axes)"),
+    "anchored_policy": (False, "subtract the policy's mean at zero error (no offset, cheaper than odd_policy)"),
+    "init_noise_std": (0.3, "initial std of the policy's Gaussian (distribution normal only)"),
+}
+BRAX_COMMON: dict[str, tuple[Any, str]] = {
+    "num_timesteps": (None, "env steps to train for"),
+    "num_envs": (None, "parallel training envs (split across local devices)"),
+    "learning_rate": (1e-3, "Adam learning rate"),
+    "discounting": (0.98, "discount factor per control step"),
+    "reward_scaling": (1.0, "factor on the reward seen by the learner"),
+    "normalize_observations": (True, "running mean/std observation normaliser (saved with the policy)"),
+    "num_evals": (6, "evaluations (progress lines) over the run, the first before training"),
+    "num_eval_envs": (1, "episodes of the paper's test per evaluation during training"),
+    "max_devices_per_host": (0, "use at most this many local devices (0: all)"),
+}
+BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
+    "sac": {
+        "num_timesteps": (500_000, "env steps to train for"),
+        "num_envs": (128, "parallel training envs (split across local devices)"),
+        "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+        "batch_size": (256, "transitions per gradient step"),
+        "grad_updates_per_step": (8, "gradient steps per env step of the whole batch"),
+        "tau": (0.005, "target-network Polyak rate"),
+        "min_replay_size": (8192, "transitions collected before learning starts"),
+        "max_replay_size": (1 << 20, "replay buffer capacity"),
+        "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
+    },
+    "apg": {
+        "num_timesteps": (1_000_000, "env steps to train for"),
+        "num_envs": (64, "parallel training envs (split across local devices)"),
+        "activation": ("elu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+        "horizon_length": (32, "steps differentiated through per update"),
+        "max_gradient_norm": (1.0, "global gradient-norm clip"),
+        "use_schedule": (True, "exponentially decaying learning rate"),
+        "schedule_decay": (0.997, "learning-rate decay per update"),
+        "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes"),
+    },
+}
+NETWORK_FLAGS = {
+    "ppo": ("policy_hidden_layer_sizes", "value_hidden_layer_sizes"),
+    "sac": ("hidden_layer_sizes",),
+    "apg": ("hidden_layer_sizes",),
+}
+ENV_CHOICES = {"integrator": INTEGRATORS, "reset_mode": RESET_MODES, "reference_mode": REFERENCE_MODES}
+
+
+def hyperparameter_flags(algo: str) -> dict[str, tuple[Any, str]]:
+    """`{name: (default, help)}` of `algo`'s hyperparameters and network settings."""
+    if algo == "ppo":
+        ppo = {f.name: (f.default, PPO_HELP[f.name]) for f in dataclasses.fields(PPOConfig)}
+        return {**ppo, **PPO_NETWORK}
+    return {**BRAX_COMMON, **BRAX_ALGOS[algo]}
+
+
+def default_compilation_cache() -> str:
+    """`$JAX_COMPILATION_CACHE_DIR` if set, else `$XDG_CACHE_HOME/quadsim_jax/jax` (`~/.cache/...`)."""
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "quadsim_jax", "jax")
+
+
+def build_parser(algo: str) -> argparse.ArgumentParser:
+    """The argument parser of `python -m train <algo>`; every hyperparameter and env setting is a flag."""
+    parser = Parser(
+        prog=f"python -m train {algo}",
+        description=f"Train {algo.upper()} on QuadSim, then run the paper's test on its four variants.",
+        formatter_class=HelpFormatter,
+    )
+    group = parser.add_argument_group("run")
+    group.add_argument("--seed", type=int, default=0, help="first seed")
+    group.add_argument("--seeds", type=int, default=1, help="independent seeds (seed, seed + 1, ...); mean and 95%% CI")
+    group.add_argument("--out", default=None, help="results folder (default: runs/<algo>-<timestamp>)")
+    group.add_argument("--resume", default=None, help="checkpoint folder to start from (ppo, sac)")
+    group.add_argument("--eval-episodes", type=int, default=0, help="also run the robust test with this many episodes")
+    group.add_argument(
+        "--compilation-cache",
+        default=default_compilation_cache(),
+        help="folder of JAX's persistent compilation cache ('' turns it off): a rerun skips most compilation",
+    )
+    hyper = parser.add_argument_group(f"{algo} hyperparameters")
+    for name, (default, help_text) in hyperparameter_flags(algo).items():
+        _add_flag(hyper, name, default, help_text)
+    env = parser.add_argument_group("training environment (EnvConfig and EnvParams fields)")
+    for field in dataclasses.fields(EnvConfig):
+        default = TRAIN_ENV[algo].get(field.name, field.default)
+        choices = ENV_CHOICES.get(field.name)
+        help_text = f"EnvConfig.{field.name}" + (f", one of {', '.join(choices)}" if choices else "")
+        _add_flag(env, field.name, default, help_text)
+    for name, default in PARAM_DEFAULTS.items():
+        text = f"EnvParams.{name} (default: {default})"
+        _add_flag(env, name, None, text, float_list=isinstance(default, tuple))
+    return parser
+
+
+def _add_flag(group, name: str, default: Any, help_text: str, float_list: bool = False) -> None:
+    flag = "--" + name.replace("_", "-")
+    if isinstance(default, bool):
+        group.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+    elif isinstance(default, tuple):
+        group.add_argument(flag, type=int, nargs="+", default=list(default), metavar="N", help=help_text)
+    elif float_list:
+        group.add_argument(flag, type=float, nargs="+", default=None, metavar="X", help=help_text)
+    elif default is None:
+        group.add_argument(flag, type=float, default=None, help=help_text)
+    else:
+        group.add_argument(flag, type=type(default), default=default, help=help_text)
+
+
+def resolve(algo: str, args: argparse.Namespace, devices: int) -> dict[str, Any]:
+    """The run's full configuration as plain JSON-able values; raises UsageError on bad settings."""
+    values = vars(args)
+    hyper = {name: values[name] for name in hyperparameter_flags(algo)}
+    for name in NETWORK_FLAGS[algo]:
+        hyper[name] = [int(n) for n in hyper[name]]
+        if any(n <= 0 for n in hyper[name]):
+            raise UsageError(f"--{name.replace('_', '-')} must be positive layer sizes; got {hyper[name]}")
+    if hyper["activation"] not in ACTIVATIONS:
+        raise UsageError(f"--activation must be one of {', '.join(ACTIVATIONS)}; got {hyper['activation']!r}")
+    if algo == "ppo" and hyper["distribution"] not in DISTRIBUTIONS:
+        raise UsageError(f"--distribution must be one of {', '.join(DISTRIBUTIONS)}; got {hyper['distribution']!r}")
+    for name in ("num_timesteps", "num_envs", "num_evals", "num_eval_envs"):
+        if hyper[name] < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be at least 1; got {hyper[name]}")
+    if values["seeds"] < 1:
+        raise UsageError(f"--seeds must be at least 1; got {values['seeds']}")
+    if values["eval_episodes"] < 0 or values["eval_episodes"] == 1:
+        raise UsageError(f"--eval-episodes must be 0 (off) or at least 2; got {values['eval_episodes']}")
+    if values["resume"] is not None and algo == "apg":
+        raise UsageError("--resume is not available for apg (brax's APG trainer cannot restore); use ppo or sac")
+    if algo != "ppo" and values["seeds"] > 1 and values["resume"] is not None:
+        raise UsageError(f"--resume starts one seed from one checkpoint for {algo}: --seeds must be 1")
+    if hyper["max_devices_per_host"]:
+        devices = min(devices, hyper["max_devices_per_host"])
+    env_fields = [f.name for f in dataclasses.fields(EnvConfig)] + list(PARAM_DEFAULTS)
+    env_kwargs = {name: values[name] for name in env_fields if values[name] is not None}
+    env_kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
+    try:
+        make(**env_kwargs)
+        if algo == "ppo":
+            ppo_config(hyper).validate(devices)
+        elif hyper["num_envs"] % devices:
+            raise ValueError(f"num_envs must be a multiple of the {devices} local devices; got {hyper['num_envs']}")
+    except (TypeError, ValueError) as error:
+        raise UsageError(str(error)) from None
+    return {
+        "algo": algo,
+        "hyperparameters": hyper,
+        "env": env_kwargs,
+        "seed": values["seed"],
+        "seeds": values["seeds"],
+        "resume": values["resume"],
+        "eval_episodes": values["eval_episodes"],
+        "compilation_cache": values["compilation_cache"],
+        "devices": devices,
+        "versions": versions(),
+    }
+
+
+def ppo_config(hyper: dict[str, Any]) -> PPOConfig:
+    """The `PPOConfig` of resolved PPO hyperparameters."""
+    return PPOConfig(**{f.name: hyper[f.name] for f in dataclasses.fields(PPOConfig)})
+
+
+def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
+    """Keyword arguments of the network factory for `algo`, the activation as its name."""
+    kwargs: dict[str, Any] = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
+    if algo == "ppo":
+        kwargs.update(
+            distribution_type=hyper["distribution"],
+            odd_policy=hyper["odd_policy"],
+            per_axis_policy=hyper["per_axis_policy"],
+            anchored_policy=hyper["anchored_policy"],
+        )
+        if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
+            kwargs.update(noise_std_type="log", init_noise_std=hyper["init_noise_std"])
+    return {**kwargs, "activation": hyper["activation"]}

@@ -1,0 +1,88 @@
+"""What every command shares: one-line usage errors (exit 2), list flags, run folders and JSON output."""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.metadata
+import math
+import os
+import pathlib
+import sys
+from typing import Any
+
+import numpy as np
+
+from quadsim_jax import variants as variants_lib
+
+
+class UsageError(ValueError):
+    """A user mistake: reported as one line on stderr, exit status 2, nothing written."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An `ArgumentParser` whose errors are one line naming the problem (no usage dump) and exit 2."""
+
+    def error(self, message: str):
+        """Prints `prog: error: message` and exits with status 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each flag's default once, and none where the help already states it or it is unset."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def run_main(main, argv: list[str]) -> int:
+    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2."""
+    try:
+        return int(main(argv) or 0)
+    except UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def split_list(text: str) -> list[str]:
+    """Items of a comma-separated flag value, stripped; 'none' and empty items dropped."""
+    return [item.strip() for item in text.split(",") if item.strip() and item.strip() != "none"]
+
+
+def parse_variants(text: str) -> tuple[str, ...]:
+    """Variant names from a comma-separated flag; raises UsageError naming the allowed ones."""
+    names = split_list(text)
+    try:
+        selected = variants_lib.select(names)
+    except ValueError as error:
+        raise UsageError(f"--variants: {error}") from None
+    if not selected:
+        raise UsageError(f"--variants must name at least one of {', '.join(variants_lib.NAMES)}")
+    return tuple(v.name for v in selected)
+
+
+def run_folder(out: str | None, command: str) -> pathlib.Path:
+    """`out`, or a new `runs/<command>-<timestamp>` folder (absolute path, not yet created)."""
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return pathlib.Path(out or os.path.join("runs", f"{command}-{stamp}")).absolute()
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of the packages a run depends on."""
+    return {name: importlib.metadata.version(name) for name in ("jax", "brax", "flax", "optax", "quadsim-jax")}
+
+
+def jsonable(value: Any) -> Any:
+    """`value` with NumPy scalars made plain and non-finite floats made `None` (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return None if not math.isfinite(float(value)) else float(value)
+    if isinstance(value, (np.integer, np.bool_)):
+        return value.item()
+    return value
