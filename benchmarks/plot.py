@@ -5,15 +5,13 @@ from __future__ import annotations
 import pathlib
 from typing import Any
 
+from matplotlib.figure import Figure
+
 
 def plot_throughput(results: dict[str, Any], path: pathlib.Path) -> pathlib.Path:
     """Writes a log-log plot of steps/s against batch size to `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 4.5), layout="tight")
+    ax = fig.subplots()
     rows = [r for r in results["throughput"]["rows"] if r["shared_params"] and not r["autoreset"]]
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["batch"])
@@ -31,7 +29,5 @@ def plot_throughput(results: dict[str, Any], path: pathlib.Path) -> pathlib.Path
     ax.set_title(f"quadsim-jax throughput, {results['machine']['cpu']} x{results['machine']['cpu_count']}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

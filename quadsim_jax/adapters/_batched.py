@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from quadsim_jax import dynamics
+from quadsim_jax import dynamics, render
 from quadsim_jax.config import RATE_INDEX
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make
 
@@ -264,6 +264,13 @@ def _select(mask: jax.Array, new: EnvState, old: EnvState) -> EnvState:
     return jax.tree.map(pick, new, old)
 
 
+def variant_label(env: QuadSimEnv) -> str:
+    """`nonlinear-deterministic` etc. for the env's settings, with the episode length."""
+    model = "nonlinear" if env.config.nonlinear else "linear"
+    noise = "stochastic" if env.config.stochastic else "deterministic"
+    return f"{model}-{noise}, {env.config.episode_steps} steps per episode"
+
+
 def make_core(env: QuadSimEnv | None, kwargs: dict[str, Any]) -> QuadSimEnv:
     """The given core env, or one built from settings (never both)."""
     if env is None:
@@ -281,10 +288,23 @@ def check_num_envs(num_envs: Any) -> None:
         raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
 
 
+RENDER_MODES = ("rgb_array", "human")
+
+
 def check_render_mode(render_mode: str | None) -> None:
-    """Raises ValueError unless `render_mode` is None."""
-    if render_mode is not None:
-        raise ValueError(f"render_mode must be None (QuadSim does not render); got {render_mode!r}")
+    """Raises ValueError unless `render_mode` is None or one of `RENDER_MODES`; RuntimeError for "human"
+    where no display exists."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be None or one of {RENDER_MODES}; got {render_mode!r}")
+    if render_mode == "human":
+        render.require_display()
+
+
+def render_frames(renderer: render.AttitudeRenderer, out: dict[str, np.ndarray], indices) -> list[np.ndarray]:
+    """Frames of the envs at `indices` from host outputs holding `x`, `reference`, `time` and `torque`."""
+    return [
+        renderer.frame(out["x"][i], out["reference"][i], float(out["time"][i, 0]), out["torque"][i]) for i in indices
+    ]
 
 
 def check_options(options: dict[str, Any] | None, allowed: tuple[str, ...]) -> dict[str, Any]:

@@ -18,8 +18,10 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from quadsim_jax import render
 from quadsim_jax.adapters._batched import (
     INFO_FIELDS,
+    RENDER_MODES,
     STEP_FIELDS,
     BatchedCore,
     check_num_envs,
@@ -29,7 +31,9 @@ from quadsim_jax.adapters._batched import (
     ended,
     make_core,
     make_spaces,
+    render_frames,
     seed_words,
+    variant_label,
 )
 from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv
 
@@ -40,18 +44,40 @@ class QuadSimGymEnv(gymnasium.Env):
     `info` holds the true state `x`, the `reference`, the realised `torque` (N m), the `rotor_speeds`
     (rad/s) realising it at hover thrust (negative squares clipped to 0) and the `time` (s).
     Build it from settings (any `EnvConfig` or `EnvParams` field) or from a core `env`.
+    `render_mode="rgb_array"`: `render()` returns an (H, W, 3) uint8 frame of the attitude beside its
+    reference (`quadsim_jax.render`); `"human"` shows each step in a window.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
     def __init__(self, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any):
         check_render_mode(render_mode)
         self.env = make_core(env, kwargs)
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": self.env.config.control_freq}
         self.observation_space, self.action_space = make_spaces(self.env)
         self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
+        self._out: dict[str, np.ndarray] | None = None
+        self._renderer: render.AttitudeRenderer | None = None
         self._true = np.ones(1, bool)
+
+    def __repr__(self) -> str:
+        return f"QuadSimGymEnv({variant_label(self.env)})"
+
+    def render(self):
+        """The current frame ("rgb_array"), or None after showing it ("human") or without a render mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._out is None:
+            raise RuntimeError("call reset() before render()")
+        self._renderer = self._renderer or render.AttitudeRenderer()
+        frame = render_frames(self._renderer, self._out, [0])[0]
+        if self.render_mode == "human":
+            render.show(frame)
+            return None
+        return frame
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts an episode: fresh from `PRNGKey(seed)` if seeded or first, else the core's next episode."""
@@ -63,7 +89,9 @@ class QuadSimGymEnv(gymnasium.Env):
             seed = draw_seeds(self.np_random, 1)[0] if seed is None else seed
             words = self._core.empty(1) if self._words is None else self._words
             self._words, outputs = self._core.reset(words, seed_words([seed]), self._true)
-        out = self._core.host(outputs)
+        out = self._out = self._core.host(outputs)
+        if self.render_mode == "human":
+            self.render()
         return out["obs"][0].astype(np.float32), self._info(out)
 
     def step(self, action):
@@ -74,7 +102,9 @@ class QuadSimGymEnv(gymnasium.Env):
         if action.shape != (ACTION_SIZE,):
             raise ValueError(f"action must have shape ({ACTION_SIZE},); got {action.shape}")
         self._words, outputs = self._core.step(self._words, action[None])
-        out = self._core.host(outputs)
+        out = self._out = self._core.host(outputs)
+        if self.render_mode == "human":
+            self.render()
         return (
             out["obs"][0].astype(np.float32),
             float(out["reward"][0, 0]),
@@ -103,9 +133,11 @@ class QuadSimVectorEnv(VectorEnv):
     After a step that ends an env's episode, that env's next `step` ignores its action and returns the
     first observation of its next episode with reward 0 and both flags false (gymnasium's NEXT_STEP mode).
     `infos` carries the `QuadSimGymEnv` info quantities as (num_envs, ...) arrays with all-true `_name` masks.
+    `render()` returns a tuple of one frame per env ("rgb_array", as Gymnasium's sync vector env does) or shows
+    them tiled in one window ("human").
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": list(RENDER_MODES), "render_fps": 50}
 
     def __init__(self, num_envs: int, env: QuadSimEnv | None = None, render_mode: str | None = None, **kwargs: Any):
         check_num_envs(num_envs)
@@ -113,12 +145,32 @@ class QuadSimVectorEnv(VectorEnv):
         self.env = make_core(env, kwargs)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": self.env.config.control_freq}
         self.single_observation_space, self.single_action_space = make_spaces(self.env)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
         self._ended = np.zeros(self.num_envs, bool)  # which envs' last step ended an episode
+        self._out: dict[str, np.ndarray] | None = None
+        self._renderer: render.AttitudeRenderer | None = None
+
+    def __repr__(self) -> str:
+        return f"QuadSimVectorEnv({variant_label(self.env)}, num_envs={self.num_envs})"
+
+    def render(self):
+        """One frame per env ("rgb_array"), or None after showing them tiled ("human") or without a mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._out is None:
+            raise RuntimeError("call reset() before render()")
+        self._renderer = self._renderer or render.AttitudeRenderer()
+        frames = render_frames(self._renderer, self._out, range(self.num_envs))
+        if self.render_mode == "human":
+            render.show(render.tile(frames))
+            return None
+        return tuple(frames)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env; `reset_mask` in options."""
@@ -133,7 +185,7 @@ class QuadSimVectorEnv(VectorEnv):
             raise ValueError("options['reset_mask'] must be all true at the first reset")
         words = self._core.empty(self.num_envs) if self._words is None else self._words
         self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
-        out = self._core.host(outputs)
+        out = self._out = self._core.host(outputs)
         self._ended = ended(out)
         return out["obs"].astype(np.float32), self._infos(out)
 
@@ -146,7 +198,7 @@ class QuadSimVectorEnv(VectorEnv):
             raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_SIZE}); got {actions.shape}")
         restart = self._core.step_next_reset if self._ended.any() else self._core.step
         self._words, outputs = restart(self._words, actions)
-        out = self._core.host(outputs)
+        out = self._out = self._core.host(outputs)
         self._ended = ended(out)
         return (
             out["obs"].astype(np.float32),

@@ -2,14 +2,16 @@
 
 SB3 rejects Gymnasium vector envs, so this implements SB3's own interface with same-step autoreset:
 an env whose episode ends returns its next episode's first observation at once, with the last one in
-`infos[i]["terminal_observation"]` and `infos[i]["TimeLimit.truncated"]` true when time ran out.
-The other infos are empty (building per-env quantities for every env would cost more than the step);
+`infos[i]["terminal_observation"]`, `infos[i]["TimeLimit.truncated"]` true when time ran out, and
+`infos[i]["episode"] = {"r", "l", "t"}` as SB3's `Monitor` writes it (so SB3 logs `ep_rew_mean` without a
+wrapper). The other infos are empty (building per-env quantities for every env would cost more than the step);
 `get_attr("x")`, `get_attr("reference")` and the other `EnvState` fields give them on demand.
 """
 
 from __future__ import annotations
 
 import operator
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,6 +20,7 @@ import jax
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from quadsim_jax import render
 from quadsim_jax.adapters._batched import (
     STEP_FIELDS,
     BatchedCore,
@@ -27,7 +30,9 @@ from quadsim_jax.adapters._batched import (
     draw_seeds,
     make_core,
     make_spaces,
+    render_frames,
     seed_words,
+    variant_label,
 )
 from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv
 
@@ -57,7 +62,14 @@ class QuadSimVecEnv(VecEnv):
         self._core = BatchedCore.of(self.env, STEP_FIELDS)
         self._words: jax.Array | None = None
         self._actions: np.ndarray | None = None
+        self._renderer: render.AttitudeRenderer | None = None
         super().__init__(int(num_envs), observation_space, action_space)
+        self._returns = np.zeros(self.num_envs)
+        self._lengths = np.zeros(self.num_envs, np.int64)
+        self._start = time.time()
+
+    def __repr__(self) -> str:
+        return f"QuadSimVecEnv({variant_label(self.env)}, num_envs={self.num_envs})"
 
     def reset(self) -> VecEnvObs:
         """Fresh episodes for every env, seeded by the last `seed()` call (then forgotten)."""
@@ -69,6 +81,8 @@ class QuadSimVecEnv(VecEnv):
         self._words, outputs = self._core.reset(words, seed_words(seeds), np.ones(self.num_envs, bool))
         self._reset_seeds()
         self._reset_options()
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._core.host(outputs)["obs"].astype(np.float32)
 
@@ -87,12 +101,19 @@ class QuadSimVecEnv(VecEnv):
         self._actions = None
         out = self._core.host(outputs)
         terminated, truncated = out["terminated"][:, 0] > 0, out["truncated"][:, 0] > 0
+        rewards = out["reward"][:, 0].astype(np.float32)
+        self._returns += rewards
+        self._lengths += 1
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        seconds = round(time.time() - self._start, 6)
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = out["final_obs"][i].astype(np.float32)
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-        return out["obs"].astype(np.float32), out["reward"][:, 0].astype(np.float32), dones, infos
+            infos[i]["episode"] = {"r": round(float(self._returns[i]), 6), "l": int(self._lengths[i]), "t": seconds}
+        self._returns[dones] = 0.0
+        self._lengths[dones] = 0
+        return out["obs"].astype(np.float32), rewards, dones, infos
 
     def close(self) -> None:
         """Drops the device state."""
@@ -124,19 +145,44 @@ class QuadSimVecEnv(VecEnv):
             raise ValueError(f"{attr_name} is shared by every env, so indices must cover all {self.num_envs}")
         self._shared[attr_name] = value
 
+    ENV_METHODS = ("get_wrapper_attr", "has_wrapper_attr", "set_wrapper_attr", "render")
+
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        """Calls `get_wrapper_attr` or `has_wrapper_attr` per env (there are no sub-env objects)."""
+        """The result per env of one of `ENV_METHODS`, the methods of a Gymnasium env that make sense here
+        (the envs are rows of one batched jitted function, not objects)."""
         indices = list(self._get_indices(indices))
         if method_name == "get_wrapper_attr":
             return self.get_attr(*method_args, indices=indices, **method_kwargs)
         if method_name == "has_wrapper_attr":
             return [self.has_attr(*method_args, **method_kwargs) for _ in indices]
-        raise AttributeError(f"env_method supports get_wrapper_attr, has_wrapper_attr; got {method_name!r}")
+        if method_name == "set_wrapper_attr":
+            self.set_attr(*method_args, indices=indices, **method_kwargs)
+            return [None for _ in indices]
+        if method_name == "render":
+            frames = self._frames(indices)
+            if self.render_mode == "human":
+                render.show(render.tile(frames))
+                return [None for _ in indices]
+            return frames
+        raise AttributeError(f"env_method supports {', '.join(self.ENV_METHODS)}; got {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """False for every env: the envs are batched in one jitted function, not wrapped objects."""
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """No images: QuadSim does not render."""
-        return [None for _ in range(self.num_envs)]
+        """One (H, W, 3) uint8 frame per env (`quadsim_jax.render`)."""
+        return self._frames(range(self.num_envs))
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """SB3's `VecEnv.render`: the envs' frames tiled; "human" shows them in a window (no OpenCV needed)."""
+        if (mode or self.render_mode) == "human" and self.render_mode == "rgb_array":
+            render.show(render.tile(self.get_images()))
+            return None
+        return super().render(mode)
+
+    def _frames(self, indices) -> list[np.ndarray]:
+        state = jax.tree.map(np.asarray, self.state)
+        out = {"x": state.x, "reference": state.reference, "time": state.time[:, None], "torque": state.torque}
+        self._renderer = self._renderer or render.AttitudeRenderer()
+        return render_frames(self._renderer, out, indices)

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from gymnasium.utils.passive_env_checker import env_render_passive_checker
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from quadsim_jax import make
@@ -20,10 +21,14 @@ SHORT = {"t_end": 0.2}  # 10 steps per episode
 
 @pytest.mark.parametrize("env_id", ["quadsim_jax/LinearDeterministic-v0", "quadsim_jax/NonlinearStochastic-v0"])
 def test_gymnasium_check_env_passes_without_warnings(env_id):
-    env = gymnasium.make(env_id, disable_env_checker=True).unwrapped
+    """The checker's own render loop builds every declared mode, "human" included, which needs a display:
+    the rgb_array mode is checked with the checker's render check directly instead."""
+    env = gymnasium.make(env_id, disable_env_checker=True, render_mode="rgb_array").unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(env)
+        check_env(env, skip_render_check=True)
+        env.reset(seed=0)
+        env_render_passive_checker(env)
 
 
 def test_registered_ids_build_their_variant_and_pass_keywords_through():
@@ -144,7 +149,7 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="integrator"):
         QuadSimGymEnv(integrator="bogus")
     with pytest.raises(ValueError, match="render_mode"):
-        QuadSimGymEnv(render_mode="human")
+        QuadSimGymEnv(render_mode="ansi")
     with pytest.raises(ValueError, match="num_envs"):
         QuadSimVectorEnv(0)
     with pytest.raises(ValueError, match="env or settings"):
@@ -160,3 +165,42 @@ def test_bad_inputs_raise_clear_errors():
         vec.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="reset_mask"):
         vec.reset(options={"reset_mask": np.array([1, 0])})
+
+
+def test_rgb_array_frames_change_with_the_attitude_and_render_fps_is_the_control_rate():
+    env = QuadSimGymEnv(render_mode="rgb_array", nonlinear=False, control_freq=25.0, sim_freq=250.0)
+    assert env.metadata["render_fps"] == 25.0 and "rgb_array" in env.metadata["render_modes"]
+    env.reset(seed=0)
+    first = env.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    for _ in range(5):
+        env.step(np.array([1.0, 0.0, 0.0], np.float32))
+    assert np.any(env.render() != first)
+    assert "linear-deterministic" in repr(env)
+
+
+def test_human_mode_without_a_display_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="no display.*rgb_array"):
+        QuadSimGymEnv(render_mode="human")
+
+
+def test_vector_env_renders_one_frame_per_env():
+    vec = QuadSimVectorEnv(3, render_mode="rgb_array", **SHORT)
+    vec.reset(seed=0)
+    frames = vec.render()
+    assert isinstance(frames, tuple) and len(frames) == 3 and frames[0].dtype == np.uint8
+
+
+def test_frame_collection_of_a_whole_episode():
+    from gymnasium.wrappers import RenderCollection
+
+    env = RenderCollection(gymnasium.make("quadsim_jax/NonlinearDeterministic-v0", render_mode="rgb_array", t_end=1.0))
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+        done = terminated or truncated
+    frames = env.render()
+    assert len(frames) == 51 and frames[0].shape == frames[-1].shape

@@ -10,6 +10,7 @@ from PIL import Image
 
 from quadsim_jax import render
 from quadsim_jax.render import AttitudeRenderer, render_trajectory, save_gif, show
+from quadsim_jax.render import output as render_output
 
 ANGLES = [
     (0.0, 0.0, 0.0),
@@ -195,7 +196,7 @@ def test_save_gif_writes_every_frame(tmp_path, renderer):
 def test_show_without_display_raises(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(render.sys, "platform", "linux")
+    monkeypatch.setattr(render_output.sys, "platform", "linux")
     with pytest.raises(RuntimeError, match="no display.*rgb_array"):
         show(np.zeros((10, 10, 3), dtype=np.uint8))
 
@@ -204,7 +205,7 @@ def test_show_with_only_a_non_interactive_backend_raises(monkeypatch):
     import matplotlib
 
     monkeypatch.setenv("DISPLAY", ":0")
-    monkeypatch.setattr(render.sys, "platform", "linux")
+    monkeypatch.setattr(render_output.sys, "platform", "linux")
     monkeypatch.setitem(matplotlib.rcParams, "backend", "agg")
     with pytest.raises(RuntimeError, match="not interactive"):
         show(np.zeros((10, 10, 3), dtype=np.uint8))
@@ -212,12 +213,10 @@ def test_show_with_only_a_non_interactive_backend_raises(monkeypatch):
 
 def test_rendering_leaves_matplotlib_global_state_alone():
     script = (
-        "import importlib.util, sys, numpy as np, matplotlib\n"
-        f"spec = importlib.util.spec_from_file_location('render_alone', {render.__file__!r})\n"
-        "module = importlib.util.module_from_spec(spec)\n"
-        "spec.loader.exec_module(module)\n"
-        "module.AttitudeRenderer().frame(np.zeros(6), np.zeros(6), 0.0, np.zeros(3))\n"
-        "assert 'matplotlib.pyplot' not in sys.modules and 'jax' not in sys.modules\n"
+        "import sys, numpy as np, matplotlib\n"
+        "from quadsim_jax.render import AttitudeRenderer\n"
+        "AttitudeRenderer().frame(np.zeros(6), np.zeros(6), 0.0, np.zeros(3))\n"
+        "assert 'matplotlib.pyplot' not in sys.modules\n"
         "assert getattr(matplotlib.rcParams, '_get_backend_or_none', lambda: None)() is None\n"
     )
     environment = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}

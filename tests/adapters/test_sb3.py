@@ -42,6 +42,7 @@ def test_vec_env_matches_sb3_dummy_vec_env_same_step_reset_and_infos():
     np.testing.assert_allclose(ours.reset(), reference.reset(), rtol=1e-5, atol=1e-5)
     rng = np.random.default_rng(2)
     terminations = truncations = 0
+    returns, lengths = np.zeros(3), np.zeros(3, int)
     for _ in range(25):
         actions = rng.uniform(-1, 1, (3, 3)).astype(np.float32)
         actions[0] = 1.0  # env 0 terminates early on the low rate limit
@@ -50,10 +51,16 @@ def test_vec_env_matches_sb3_dummy_vec_env_same_step_reset_and_infos():
         np.testing.assert_allclose(obs_a, obs_b, rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(rew_a, rew_b, rtol=1e-4, atol=1e-6)
         np.testing.assert_array_equal(done_a, done_b)
+        returns += rew_a
+        lengths += 1
         for i in np.flatnonzero(done_a):
             np.testing.assert_allclose(
                 info_a[i]["terminal_observation"], info_b[i]["terminal_observation"], rtol=1e-4, atol=1e-4
             )
+            episode = info_a[i]["episode"]
+            assert episode["l"] == lengths[i] and episode["r"] == pytest.approx(returns[i], rel=1e-5)
+            assert episode["t"] >= 0.0
+            returns[i], lengths[i] = 0.0, 0
             assert info_a[i]["TimeLimit.truncated"] == info_b[i]["TimeLimit.truncated"]
             terminations += not info_a[i]["TimeLimit.truncated"]
             truncations += info_a[i]["TimeLimit.truncated"]
@@ -75,6 +82,8 @@ def test_vec_env_interface():
     assert env.get_attr("config", 0)[0] == env.env.config
     assert env.has_attr("reference") and not env.has_attr("no_such_thing")
     assert env.env_method("get_wrapper_attr", "render_mode", indices=[0, 3]) == [None, None]
+    with pytest.raises(AttributeError, match="env_method supports"):
+        env.env_method("no_such_method")
     assert env.env_is_wrapped(VecMonitor) == [False] * 4
     with pytest.raises(ValueError, match="indices"):
         env.set_attr("render_mode", None, indices=[0])
@@ -119,5 +128,53 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path):
         assert os.path.exists(out / name)
     assert "A2C" in (out / "comparison.md").read_text()
     assert main("sb3", argv + ["--eval-only", "--timing-repeats", "1"]) == 0
-    with pytest.raises(ValueError, match="--algos"):
-        main("sb3", ["--algos", "dqn"])
+    assert main("sb3", ["--algos", "dqn"]) == 2
+
+
+ENV_ID = "quadsim_jax/NonlinearDeterministic-v0"
+
+
+def test_make_vec_env_with_dummy_vec_env_renders_and_logs_episodes():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(ENV_ID, n_envs=2, env_kwargs=SHORT)
+    assert venv.render_mode == "rgb_array"
+    venv.reset()
+    frame = venv.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    infos = []
+    for _ in range(10):
+        infos += venv.step(np.ones((2, 3), np.float32))[3]
+    assert [info["episode"]["l"] for info in infos if "episode" in info] == [10, 10]
+
+
+def test_subproc_vec_env_with_the_default_start_method():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = make_vec_env(f"quadsim_jax:{ENV_ID}", n_envs=2, env_kwargs=SHORT, vec_env_cls=SubprocVecEnv, seed=3)
+    try:
+        obs = venv.reset()
+        assert obs.shape == (2, 6)
+        obs, rewards, dones, infos = venv.step(np.zeros((2, 3), np.float32))
+        assert obs.shape == (2, 6) and np.all(rewards <= 0) and not dones.any()
+    finally:
+        venv.close()
+
+
+def test_vec_env_rgb_array_frames_follow_the_attitude_and_human_needs_a_display(monkeypatch):
+    env = QuadSimVecEnv(2, render_mode="rgb_array", nonlinear=False)
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+    env.reset()
+    before = env.get_images()
+    for _ in range(10):
+        env.step(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32))
+    after = env.get_images()
+    assert len(after) == 2 and after[0].shape == before[0].shape and after[0].dtype == np.uint8
+    assert np.any(after[0] != before[0])
+    assert env.env_method("render", indices=[1])[0].shape == after[1].shape
+    assert "linear-deterministic" in repr(env) and "num_envs=2" in repr(env)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="rgb_array"):
+        QuadSimVecEnv(2, render_mode="human")

@@ -6,21 +6,16 @@ of section II.A; its arms lie on the body x- and y-axes (the paper's modelling a
 its mixing U1 = db(w4^2 - w2^2), U2 = db(w1^2 - w3^2)), so rotor 1 is at +x, 2 at +y, 3 at -x and 4 at -y;
 rotors 1 and 3 spin counter-clockwise seen from above and 2 and 4 clockwise, the spins whose reaction torques
 give U3 = k(w1^2 + w3^2 - w2^2 - w4^2). A faint ghost shows the reference attitude, and a text block gives the
-time, the wrapped angle errors (reference - x) and the torques. `render_trajectory` renders an episode,
-`save_gif` writes frames to an animated GIF and `show` puts a frame in an interactive window where a display
-exists.
-"""
+time, the wrapped angle errors (reference - x) and the torques."""
 
 from __future__ import annotations
-
-import os
-import sys
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
-from matplotlib.transforms import IdentityTransform
+
+from quadsim_jax.render._glyphs import GlyphAtlas
 
 ROTOR_DIRECTIONS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 SPIN = np.array([-1.0, 1.0, -1.0, 1.0])
@@ -65,63 +60,6 @@ def camera_basis(azimuth: float, elevation: float) -> np.ndarray:
 def _mix(color, amount: float) -> tuple[float, float, float]:
     """`color` blended towards the background by `amount` in [0, 1]."""
     return tuple(float(c + (b - c) * amount) for c, b in zip(color, _BACKGROUND))
-
-
-class _GlyphAtlas:
-    """Monospace glyph coverage bitmaps rendered once by matplotlib, composited into frames with NumPy."""
-
-    def __init__(self, fontsize: float, dpi: int):
-        """Renders printable ASCII one glyph per cell at whole-pixel origins and crops a common cell."""
-        chars = [chr(i) for i in range(32, 127)]
-        spacing, height, base = (
-            int(3 * fontsize * dpi / 72),
-            int(3 * fontsize * dpi / 72),
-            int(fontsize * dpi / 72),
-        )
-        figure = Figure(figsize=(len(chars) * spacing / dpi, height / dpi), dpi=dpi, facecolor="white")
-        canvas = FigureCanvasAgg(figure)
-        origin = spacing // 3
-        for i, char in enumerate(chars):
-            figure.text(
-                i * spacing + origin,
-                base,
-                char,
-                transform=IdentityTransform(),
-                family="monospace",
-                fontsize=fontsize,
-                va="baseline",
-                ha="left",
-                color="black",
-            )
-        canvas.draw()
-        coverage = 1.0 - np.asarray(canvas.buffer_rgba())[..., :3].min(axis=-1) / 255.0
-        renderer = canvas.get_renderer()
-        width = renderer.get_text_width_height_descent("0" * 10, figure.texts[0].get_fontproperties(), False)[0]
-        self.advance = max(round(width / 10.0), 1)
-        rows = np.nonzero(coverage.any(axis=1))[0]
-        cells = coverage.reshape(height, len(chars), spacing).transpose(1, 0, 2)
-        cols = np.nonzero(cells.any(axis=(0, 1)))[0]
-        self.line = int(rows.max() - rows.min() + 2)
-        self.left = int(cols.min() - origin)
-        self.glyphs = cells[:, rows.min() : rows.max() + 1, cols.min() : cols.max() + 1].astype(np.float32)
-        self.index = {char: i for i, char in enumerate(chars)}
-
-    def coverage(self, lines: list[str]) -> np.ndarray:
-        """(rows, cols) float32 coverage in [0, 1] of left-aligned text lines, origin at the first cell."""
-        glyph_h, glyph_w = self.glyphs.shape[1:]
-        cols = (max(len(line) for line in lines) - 1) * self.advance + glyph_w
-        block = np.zeros((len(lines) * self.line, cols), dtype=np.float32)
-        unknown = self.index["?"]
-        for r, line in enumerate(lines):
-            top = r * self.line
-            for c, char in enumerate(line):
-                if char == " ":
-                    continue
-                glyph = self.glyphs[self.index.get(char, unknown)]
-                left = c * self.advance
-                view = block[top : top + glyph_h, left : left + glyph_w]
-                np.maximum(view, glyph, out=view)
-        return block
 
 
 class AttitudeRenderer:
@@ -190,7 +128,7 @@ class AttitudeRenderer:
         self._lines = LineCollection([], animated=True, capstyle="round", joinstyle="round")
         for artist in (self._ghost_lines, self._discs_fill, self._lines):
             ax.add_collection(artist, autolim=False)
-        self._atlas = _GlyphAtlas(8.0, dpi)
+        self._atlas = GlyphAtlas(8.0, dpi)
         self._text_origin = (round(0.015 * self.height) + 2, round(0.015 * self.width) + 2)
         self._text_color = np.array([25.0, 25.0, 25.0], dtype=np.float32)
         self._label_color = np.array([90.0, 90.0, 110.0], dtype=np.float32)
@@ -342,106 +280,3 @@ class AttitudeRenderer:
         a = alpha[..., None]
         region += a * (self._text_color - region)
         image[top : top + rows, left : left + cols] = np.rint(region).astype(np.uint8)
-
-
-def render_trajectory(
-    x: np.ndarray,
-    reference: np.ndarray,
-    time: np.ndarray,
-    torque: np.ndarray,
-    stride: int = 1,
-    renderer: AttitudeRenderer | None = None,
-    spin: np.ndarray | None = None,
-) -> np.ndarray:
-    """(len(range(0, T + 1, stride)), H, W, 3) frames of an episode; torque (T, 3) is zero-padded at t = 0."""
-    x = np.asarray(x, dtype=np.float64)
-    reference = np.asarray(reference, dtype=np.float64)
-    time = np.asarray(time, dtype=np.float64)
-    torque = np.asarray(torque, dtype=np.float64)
-    steps = len(x)
-    if reference.shape != x.shape or x.ndim != 2 or x.shape[1] != 6 or time.shape != (steps,):
-        raise ValueError(
-            f"x, reference must be (T + 1, 6), time (T + 1,); got {x.shape}, {reference.shape}, {time.shape}"
-        )
-    if torque.shape == (steps - 1, 3):
-        torque = np.concatenate([np.zeros((1, 3)), torque])
-    elif torque.shape != (steps, 3):
-        raise ValueError(f"torque must be (T, 3) = {(steps - 1, 3)} (or already padded); got {torque.shape}")
-    if spin is not None:
-        spin = np.asarray(spin, dtype=np.float64)
-        if spin.shape == (steps - 1, 4):
-            spin = np.concatenate([spin[:1], spin])
-        elif spin.shape != (steps, 4):
-            raise ValueError(f"spin must be (T, 4) or (T + 1, 4); got {spin.shape}")
-    if int(stride) < 1:
-        raise ValueError(f"stride must be a positive whole number; got {stride!r}")
-    renderer = AttitudeRenderer() if renderer is None else renderer
-    indices = range(0, steps, int(stride))
-    frames = np.empty((len(indices), renderer.height, renderer.width, 3), dtype=np.uint8)
-    for n, i in enumerate(indices):
-        frames[n] = renderer.frame(x[i], reference[i], time[i], torque[i], None if spin is None else spin[i])
-    return frames
-
-
-def save_gif(frames: np.ndarray, path, fps: float = 25.0) -> None:
-    """Writes (N, H, W, 3) uint8 frames to `path` as a looping GIF at `fps`, all on one shared palette."""
-    from PIL import Image
-
-    frames = np.asarray(frames)
-    if frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) == 0:
-        raise ValueError(f"frames must be a non-empty (N, H, W, 3) array; got shape {frames.shape}")
-    frames = np.ascontiguousarray(frames, dtype=np.uint8)
-    sample = frames[np.unique(np.linspace(0, len(frames) - 1, 4).astype(int))]
-    palette = Image.fromarray(np.concatenate(list(sample), axis=0)).quantize(255, method=Image.Quantize.MEDIANCUT)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
-    duration = max(round(1000.0 / float(fps)), 10)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0, disposal=1)
-
-
-_window: dict = {}
-
-
-def _has_display() -> bool:
-    """Whether a windowing system is reachable (always assumed on Windows and macOS)."""
-    if sys.platform in ("win32", "darwin"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def _interactive_backends() -> set[str]:
-    """Lower-case names of matplotlib's built-in interactive backends."""
-    try:
-        from matplotlib.backends import BackendFilter, backend_registry
-
-        return {b.lower() for b in backend_registry.list_builtin(BackendFilter.INTERACTIVE)}
-    except ImportError:
-        from matplotlib import rcsetup
-
-        return {b.lower() for b in rcsetup.interactive_bk}
-
-
-def show(frame: np.ndarray) -> None:
-    """Shows an (H, W, 3) frame in a reused interactive matplotlib window; RuntimeError without a display."""
-    advice = 'no display is available for render_mode="human"; use render_mode="rgb_array" and save the frames'
-    if not _has_display():
-        raise RuntimeError(f"{advice} (neither DISPLAY nor WAYLAND_DISPLAY is set)")
-    import matplotlib.pyplot as plt
-
-    backend = plt.get_backend().lower()
-    if backend not in _interactive_backends():
-        raise RuntimeError(f"{advice} (matplotlib's backend {backend!r} is not interactive)")
-    frame = np.asarray(frame)
-    figure = _window.get("figure")
-    if figure is None or not plt.fignum_exists(figure.number):
-        figure = plt.figure("quadsim", figsize=(frame.shape[1] / 100, frame.shape[0] / 100), dpi=100)
-        figure.subplots_adjust(0, 0, 1, 1)
-        ax = figure.add_subplot()
-        ax.set_axis_off()
-        _window["figure"] = figure
-        _window["image"] = ax.imshow(frame)
-        plt.show(block=False)
-    else:
-        _window["image"].set_data(frame)
-    figure.canvas.draw_idle()
-    figure.canvas.flush_events()
-    plt.pause(0.001)
