@@ -52,7 +52,7 @@ def register_gymnasium() -> None:
         if variant.gym_id not in gymnasium.registry:
             gymnasium.register(
                 id=variant.gym_id,
-                entry_point="quadsim_jax.adapters.gymnasium:QuadSimGymEnv",
+                entry_point="quadsim_jax.adapters.gymnasium:make_env",
                 vector_entry_point="quadsim_jax.adapters.gymnasium:QuadSimVectorEnv",
                 kwargs=variant.settings,
             )

@@ -16,6 +16,7 @@ import gymnasium
 import jax
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.wrappers import TimeLimit
 from gymnasium.vector.utils import batch_space
 
 from quadsim_jax import render
@@ -125,6 +126,16 @@ class QuadSimGymEnv(gymnasium.Env):
         info = {name: out[name][0] for name in INFO_FIELDS}
         info["time"] = float(info["time"][0])
         return info
+
+
+def make_env(**kwargs: Any) -> gymnasium.Env:
+    """The registered ids' entry point: a `QuadSimGymEnv` behind a `TimeLimit` at its own episode length.
+
+    So `spec.max_episode_steps` is the episode length for any settings (`t_end`, `control_freq`); the env
+    truncates at that same step, so the `TimeLimit` never ends an episode on its own.
+    """
+    env = QuadSimGymEnv(**kwargs)
+    return TimeLimit(env, env.env.config.episode_steps)
 
 
 class QuadSimVectorEnv(VectorEnv):

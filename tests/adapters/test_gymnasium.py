@@ -204,3 +204,13 @@ def test_frame_collection_of_a_whole_episode():
         done = terminated or truncated
     frames = env.render()
     assert len(frames) == 51 and frames[0].shape == frames[-1].shape
+
+
+def test_spec_max_episode_steps_is_the_episode_length_and_the_env_truncates_there():
+    assert gymnasium.make("quadsim_jax/LinearDeterministic-v0").spec.max_episode_steps == 250
+    env = gymnasium.make("quadsim_jax/LinearDeterministic-v0", t_end=0.48, control_freq=25.0, sim_freq=250.0)
+    assert env.spec.max_episode_steps == 12 and env.unwrapped.env.config.episode_steps == 12
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(3, np.float32))[3] for _ in range(12)]
+    assert flags == [False] * 11 + [True]
+    assert env.unwrapped.state.truncated  # the core's own flag, not only the TimeLimit's
