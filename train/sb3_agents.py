@@ -24,10 +24,11 @@ from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.metrics import METRICS
 from quadsim_jax.rollout import Policy
-from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_main, split_list
+from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
 
 ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
 PAPER_TIMESTEPS = 2_000_000
+DEFAULT_TIMESTEPS = 5_000
 
 
 def sb3_policy(model: Any) -> Policy:
@@ -50,13 +51,26 @@ def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
         prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
     )
     parser.add_argument("--algos", default=",".join(ALGORITHMS), help="comma-separated agents (default all)")
-    parser.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="env steps per agent")
+    parser.add_argument(
+        "--timesteps",
+        type=int,
+        default=DEFAULT_TIMESTEPS,
+        help="env steps per agent (SAC, TD3 and DDPG train ~70 steps/s on a 2-core CPU, so the default takes about "
+        "5 minutes for all five agents)",
+    )
+    parser.add_argument(
+        "--paper-budget",
+        action="store_true",
+        help=f"train {PAPER_TIMESTEPS:,d} steps per agent as the paper did (about 8 hours per off-policy agent on a "
+        "2-core CPU); overrides --timesteps",
+    )
     parser.add_argument("--num-envs", type=int, default=1, help="envs in the training VecEnv")
     flag = argparse.BooleanOptionalAction
-    parser.add_argument("--nonlinear", action=flag, default=False, help="train on the nonlinear model")
+    parser.add_argument("--nonlinear", action=flag, default=True, help="train on the nonlinear model")
     parser.add_argument("--stochastic", action=flag, default=False, help="train with noise")
     parser.add_argument("--seed", type=int, default=0, help="seed of training and evaluation")
-    parser.add_argument("--out", default="results/sb3", help="output folder (created if missing)")
+    parser.add_argument("--out", default=None, help="output folder (default: a new runs/sb3-<timestamp>)")
+    parser.add_argument("--progress-bar", action=flag, default=True, help="SB3's progress bar while an agent trains")
     parser.add_argument("--eval-only", action="store_true", help="load <out>/<algo>.zip instead of training")
     parser.add_argument(
         "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"
@@ -88,16 +102,16 @@ def _validate(args: argparse.Namespace) -> tuple[list[str], tuple[str, ...]]:
 def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """Trains one agent with SB3 defaults on the VecEnv; returns the model and a training summary."""
     import stable_baselines3
-    from stable_baselines3.common.vec_env import VecMonitor
 
     from quadsim_jax.adapters.sb3 import QuadSimVecEnv
 
-    venv = VecMonitor(QuadSimVecEnv(args.num_envs, nonlinear=args.nonlinear, stochastic=args.stochastic))
+    venv = QuadSimVecEnv(args.num_envs, nonlinear=args.nonlinear, stochastic=args.stochastic)
     venv.seed(args.seed)
     algorithm = getattr(stable_baselines3, ALGORITHMS[algo])
     model = algorithm("MlpPolicy", venv, seed=args.seed, device=args.device)
     start = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps)
+    print(f"{algo}: training {args.timesteps:,d} steps...", flush=True)
+    model.learn(total_timesteps=args.timesteps, progress_bar=args.progress_bar)
     seconds = time.perf_counter() - start
     returns = [episode["r"] for episode in model.ep_info_buffer]
     summary = {
@@ -117,7 +131,10 @@ def main(command: str = "sb3", argv: list[str] | None = None) -> int:
 
 def _main(command: str, argv: list[str] | None) -> int:
     args = build_parser(command).parse_args(argv)
+    if args.paper_budget:
+        args.timesteps = PAPER_TIMESTEPS
     algos, variants = _validate(args)
+    args.out = str(run_folder(args.out, command))
     import stable_baselines3
     import torch
 
