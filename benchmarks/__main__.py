@@ -43,7 +43,7 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
                 (
                     r
                     for r in results["throughput"]["rows"]
-                    if r["variant"] == "nonlinear_deterministic" and r["shared_params"] and not r["autoreset"]
+                    if r["variant"] == "nonlinear-deterministic" and r["shared_params"] and not r["autoreset"]
                 ),
                 key=lambda r: r["steps_per_s"],
             )
@@ -54,7 +54,7 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
             log(f"roofline: {achieved:.1f} GFLOP/s = {100 * fraction:.1f} % of peak")
     if "throughput" in results and "paper_baseline" in results:
         rows = [
-            r for r in results["throughput"]["rows"] if r["variant"] == "nonlinear_deterministic" and not r["autoreset"]
+            r for r in results["throughput"]["rows"] if r["variant"] == "nonlinear-deterministic" and not r["autoreset"]
         ]
         best, one = max(r["steps_per_s"] for r in rows), max(r["steps_per_s"] for r in rows if r["batch"] == 1)
         for name, peer in _peers(results):

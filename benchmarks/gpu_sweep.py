@@ -28,7 +28,7 @@ def run(batch_sizes, quick: bool, log=print) -> dict[str, Any]:
         {"target_env_steps": 20_000, "max_steps": 100, "min_total": 0.0} if quick else {"target_env_steps": 50_000_000}
     )
     rows = []
-    for variant in ("nonlinear_deterministic", "nonlinear_stochastic"):
+    for variant in ("nonlinear-deterministic", "nonlinear-stochastic"):
         for batch in batch_sizes:
             rows.append(throughput.measure(variant, batch, **options))
             log(throughput._describe(rows[-1]))

@@ -7,6 +7,8 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from quadsim_jax import variants
+
 
 def plot_throughput(results: dict[str, Any], path: pathlib.Path) -> pathlib.Path:
     """Writes a log-log plot of steps/s against batch size to `path`."""
@@ -16,7 +18,7 @@ def plot_throughput(results: dict[str, Any], path: pathlib.Path) -> pathlib.Path
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["batch"])
         ax.plot(
-            [r["batch"] for r in mine], [r["steps_per_s"] for r in mine], marker="o", label=variant.replace("_", " ")
+            [r["batch"] for r in mine], [r["steps_per_s"] for r in mine], marker="o", label=variants.get(variant).title
         )
     if "paper_baseline" in results:
         ax.axhline(results["paper_baseline"]["steps_per_s"], color="k", ls="--", label="paper-style numpy/scipy, 1 env")

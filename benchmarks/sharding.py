@@ -27,7 +27,7 @@ TARGET_ENV_STEPS = 2_600_000  # per timed call
 def measure(
     batch: int,
     num_steps: int,
-    variant: str = "nonlinear_deterministic",
+    variant: str = "nonlinear-deterministic",
     min_total: float = 0.3,
     chunk_size: int | None = None,
 ) -> dict[str, Any]:

@@ -10,14 +10,13 @@ import numpy as np
 
 import quadsim_jax
 from benchmarks.timing import best_seconds, compile_seconds
+from quadsim_jax import variants
 from quadsim_jax.config import ANGLE_INDEX, RATE_INDEX
 from quadsim_jax.rollout import chunked
 
+# Nonlinear first: the headline rows.
 VARIANTS: dict[str, dict[str, bool]] = {
-    "nonlinear_deterministic": {"nonlinear": True, "stochastic": False},
-    "nonlinear_stochastic": {"nonlinear": True, "stochastic": True},
-    "linear_deterministic": {"nonlinear": False, "stochastic": False},
-    "linear_stochastic": {"nonlinear": False, "stochastic": True},
+    v.name: v.settings for v in sorted(variants.VARIANTS, key=lambda v: not v.nonlinear)
 }
 BATCH_SIZES = (1, 16, 256, 1024, 4096, 16384, 65536, 131072)
 QUICK_BATCH_SIZES = (1, 64)
@@ -122,7 +121,7 @@ def measure(
     }
 
 
-def step_compile_seconds(variant: str = "nonlinear_deterministic") -> dict[str, float]:
+def step_compile_seconds(variant: str = "nonlinear-deterministic") -> dict[str, float]:
     """Compile seconds of one jitted `step` and of `reset` for a single env."""
     env = quadsim_jax.make(**VARIANTS[variant])
     state = env.reset(jax.random.PRNGKey(0))

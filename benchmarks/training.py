@@ -37,7 +37,7 @@ def measure(
         config = json.loads((out / "config.json").read_text())
     history = metrics["progress"][0]
     steady = _steady_rate(history)
-    summary = metrics["paper_test"]["linear deterministic"]["summary"]
+    summary = metrics["paper_test"]["linear-deterministic"]["summary"]
     return {
         "algo": algo,
         "args": list(extra_args),

@@ -1,14 +1,14 @@
 """Static settings and vmappable physical parameters of the QuadSim environment.
 
 `EnvConfig` holds what fixes shapes and control flow (hashable, static under jit); `EnvParams` holds the
-values one may vmap over. Derived quantities (hover speed, torque limits, soft and hard limits) are
-properties of `EnvParams`, computed here and nowhere else.
+values one may vmap over, with the derived quantities (hover speed, torque, soft and hard limits) as its
+properties. `FIELD_RANGES` is the one table of what every field accepts (`ranges_markdown()` renders it),
+enforced by `quadsim_jax.validation` after the conversion to the working dtype.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import jax
@@ -16,12 +16,93 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from quadsim_jax.validation import (
+    RATE_INDEX,
+    FieldRange,
+    as_float64,
+    check_values,
+    format_number,
+    is_real_array_like,
+    is_real_scalar,
+    markdown_table,
+    require,
+    working_dtype,
+)
+
 RESET_MODES = ("fresh", "persistent")
 REFERENCE_MODES = ("random", "random_axis", "constant")
 INTEGRATORS = ("dopri5", "rk4", "euler")
 
 ANGLE_INDEX = (0, 2, 4)
-RATE_INDEX = (1, 3, 5)
+
+MAX_SUBSTEPS = 10_000  # sim_freq / control_freq at most
+MAX_EPISODE_STEPS = 10_000_000  # keeps the step count exact in float32 (< 2**24) and in int32
+TORQUE_LIMIT_RANGE = (1e-12, 1e12)  # N m, input_cap * U_max: keeps R = r_c / U_limit^2 finite and normal
+
+
+FIELD_RANGES: dict[str, FieldRange] = {
+    # EnvConfig
+    "nonlinear": FieldRange("bool"),
+    "stochastic": FieldRange("bool"),
+    "sim_freq": FieldRange(
+        "real", 1e-3, 1e6, unit="Hz", rule=f"a whole multiple (1 to {format_number(MAX_SUBSTEPS)}) of control_freq"
+    ),
+    "control_freq": FieldRange("real", 1e-3, 1e6, unit="Hz"),
+    "t_start": FieldRange("real", -1e6, 1e6, unit="s"),
+    "t_end": FieldRange(
+        "real",
+        -1e6,
+        1e6,
+        unit="s",
+        rule="> t_start, and (t_end - t_start) * control_freq a whole number in "
+        f"[1, {format_number(MAX_EPISODE_STEPS)}]",
+    ),
+    "integrator": FieldRange("choice", choices=INTEGRATORS),
+    "reset_mode": FieldRange("choice", choices=RESET_MODES),
+    "reference_mode": FieldRange("choice", choices=REFERENCE_MODES),
+    "random_initial_attitude": FieldRange("bool"),
+    "terminate_on_soft_limit": FieldRange("bool"),
+    "motor_saturation": FieldRange("bool"),
+    "action_delay": FieldRange("int", 0, 1000, unit="control steps"),
+    "inertia_randomization": FieldRange("real", 0.0, 1.0, high_open=True),
+    "motor_randomization": FieldRange(
+        "real",
+        0.0,
+        1.0,
+        high_open=True,
+        rule="with b, k scaled by (1 - r): w_max above the hover speed, torque limits in range",
+    ),
+    # EnvParams
+    "inertia": FieldRange("array", 1e-6, 1e3, unit="kg m^2"),
+    "mass": FieldRange("array", 1e-3, 1e4, unit="kg"),
+    "gravity": FieldRange("array", 1e-2, 1e3, unit="m/s^2"),
+    "arm": FieldRange("array", 1e-3, 10.0, unit="m"),
+    "thrust_coeff": FieldRange("array", 1e-12, 1e-1, unit="N s^2"),
+    "drag_coeff": FieldRange("array", 1e-14, 1e-1, unit="N m s^2"),
+    "w_max": FieldRange("array", 1.0, 1e5, unit="rad/s", rule="> the hover speed sqrt(m g / 4 b)"),
+    "soft_rate_limit": FieldRange("array", 1e-3, 1e4, unit="rad/s"),
+    "input_cap": FieldRange(
+        "array",
+        1e-6,
+        1.0,
+        rule="torque limits input_cap * U_max in "
+        f"[{format_number(TORQUE_LIMIT_RANGE[0])}, {format_number(TORQUE_LIMIT_RANGE[1])}] N m",
+    ),
+    "actuator_tau": FieldRange("array", 1e-6, 1e3, zero=True, unit="s (0: off)"),
+    "process_noise_mean": FieldRange("array", -1e3, 1e3, unit="rad/s (angles), rad/s^2 (rates)"),
+    "process_noise_var": FieldRange("array", 0.0, 1e4, unit="(rad/s)^2, (rad/s^2)^2"),
+    "measurement_noise_mean": FieldRange("array", -1e3, 1e3, unit="rad, rad/s"),
+    "measurement_noise_var": FieldRange("array", 0.0, 1e4, unit="rad^2, (rad/s)^2"),
+    "q_coeffs": FieldRange("array", 1e-6, 1e6, zero=True, rule="q_coeffs and r_coeffs not all 0"),
+    "r_coeffs": FieldRange("array", 1e-6, 1e6, zero=True),
+    "initial_state": FieldRange("array", -1e4, 1e4, free_angles=True, unit="rad/s"),
+    "reference": FieldRange("array", -1e4, 1e4, free_angles=True, unit="rad/s", rule="rates within +-soft_rate_limit"),
+}
+
+
+def ranges_markdown() -> str:
+    """`FIELD_RANGES` as a markdown table (field, type, allowed, condition across fields)."""
+    return markdown_table(FIELD_RANGES, _PARAM_SHAPES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,40 +126,26 @@ class EnvConfig:
     motor_randomization: float = 0.0  # relative half-width for the rotor constants b and k
 
     def __post_init__(self):
-        _require(self.sim_freq > 0, "sim_freq", "a positive frequency in Hz", self.sim_freq)
-        _require(self.control_freq > 0, "control_freq", "a positive frequency in Hz", self.control_freq)
+        dtype = working_dtype()
+        for field in dataclasses.fields(self):
+            value = _check_setting(field.name, getattr(self, field.name), dtype)
+            object.__setattr__(self, field.name, value)  # canonical Python bool / int / float / str
         ratio = self.sim_freq / self.control_freq
-        _require(
-            abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1,
+        require(
+            abs(ratio - round(ratio)) < 1e-9 and 1 <= round(ratio) <= MAX_SUBSTEPS,
             "sim_freq",
-            f"a whole multiple of control_freq={self.control_freq}",
+            f"a whole multiple (1 to {MAX_SUBSTEPS}) of control_freq={self.control_freq}",
             self.sim_freq,
         )
-        _require(self.t_end > self.t_start, "t_end", f"greater than t_start={self.t_start}", self.t_end)
+        require(self.t_end > self.t_start, "t_end", f"greater than t_start={self.t_start}", self.t_end)
         steps = (self.t_end - self.t_start) * self.control_freq
-        _require(
-            abs(steps - round(steps)) < 1e-6 and round(steps) >= 1,
+        require(
+            abs(steps - round(steps)) < 1e-6 and 1 <= round(steps) <= MAX_EPISODE_STEPS,
             "t_end",
-            "an episode of a whole number of control steps",
+            f"an episode of a whole number (1 to {MAX_EPISODE_STEPS}) of control steps at "
+            f"control_freq={self.control_freq} from t_start={self.t_start}",
             self.t_end,
         )
-        _require(self.integrator in INTEGRATORS, "integrator", f"one of {INTEGRATORS}", self.integrator)
-        _require(self.reset_mode in RESET_MODES, "reset_mode", f"one of {RESET_MODES}", self.reset_mode)
-        _require(
-            self.reference_mode in REFERENCE_MODES,
-            "reference_mode",
-            f"one of {REFERENCE_MODES}",
-            self.reference_mode,
-        )
-        _require(
-            isinstance(self.action_delay, int) and self.action_delay >= 0,
-            "action_delay",
-            "a non-negative whole number of control steps",
-            self.action_delay,
-        )
-        for name in ("inertia_randomization", "motor_randomization"):
-            value = getattr(self, name)
-            _require(0.0 <= value < 1.0, name, "a relative half-width in [0, 1)", value)
 
     @property
     def substeps(self) -> int:
@@ -113,7 +180,7 @@ class EnvParams:
     drag_coeff: jax.Array  # () k in N m s^2
     w_max: jax.Array  # () rotor speed limit in rad/s
     soft_rate_limit: jax.Array  # (3,) rad/s, IMU range
-    input_cap: jax.Array  # (3,) fraction of U_max the agent may command, in (0, 1]
+    input_cap: jax.Array  # (3,) fraction of U_max the agent may command, in [1e-6, 1]
     actuator_tau: jax.Array  # () first-order actuator time constant in s; 0 is off
     process_noise_mean: jax.Array  # (6,) added to xdot
     process_noise_var: jax.Array  # (6,)
@@ -204,57 +271,128 @@ _PARAM_SHAPES = {
     "reference": (6,),
 }
 
-_POSITIVE = ("inertia", "mass", "gravity", "arm", "thrust_coeff", "drag_coeff", "w_max", "soft_rate_limit")
-_NON_NEGATIVE = ("actuator_tau", "process_noise_var", "measurement_noise_var", "q_coeffs", "r_coeffs")
-
 
 def make_params(**overrides: Any) -> EnvParams:
-    """Builds validated `EnvParams` from the paper's defaults and `overrides`; raises ValueError on bad values."""
+    """Builds validated `EnvParams` from the paper's defaults and `overrides` (None keeps a default).
+
+    Raises TypeError for an unknown name or a value of the wrong type, ValueError for a wrong shape or a value
+    outside `FIELD_RANGES` (checked in the working dtype) or breaking a condition across fields.
+    """
     unknown = set(overrides) - set(PARAM_DEFAULTS)
     if unknown:
         raise TypeError(f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(PARAM_DEFAULTS)}")
-    values = {**PARAM_DEFAULTS, **{k: v for k, v in overrides.items() if v is not None}}
-    arrays = {name: _as_field(name, value) for name, value in values.items()}
-    _validate_values(arrays)
-    dtype = jnp.result_type(float)
-    return EnvParams(**{name: jnp.asarray(value, dtype=dtype) for name, value in arrays.items()})
+    given = {**PARAM_DEFAULTS, **{k: v for k, v in overrides.items() if v is not None}}
+    dtype = working_dtype()
+    arrays = {name: _check_param(name, value, dtype) for name, value in given.items()}
+    with jax.ensure_compile_time_eval():  # concrete values even when built inside a jitted function
+        params = EnvParams(**{name: jnp.asarray(value, dtype=dtype) for name, value in arrays.items()})
+        _check_relations(params, given)
+    return params
 
 
-def _as_field(name: str, value: Any) -> np.ndarray:
-    array = np.asarray(value, dtype=np.float64)
-    shape = _PARAM_SHAPES.get(name, ())
+def check_compatible(config: EnvConfig, params: EnvParams) -> None:
+    """Conditions across `EnvConfig` and `EnvParams`: the weakest randomised motors must still hover and act."""
+    r = config.motor_randomization
+    if r > 0:
+        with jax.ensure_compile_time_eval():
+            _check_weakest_motors(params, r)
+
+
+def _check_weakest_motors(params: EnvParams, r: float) -> None:
+    weakest = params.replace(thrust_coeff=params.thrust_coeff * (1 - r), drag_coeff=params.drag_coeff * (1 - r))
+    w_hover = float(weakest.w_hover)
+    require(
+        bool(weakest.w_max > weakest.w_hover),
+        "motor_randomization",
+        f"small enough that w_max={float(params.w_max):g} rad/s stays above the hover speed "
+        f"sqrt(m g / 4 b (1 - r)) = {w_hover:.6g} rad/s",
+        r,
+    )
+    require(
+        _torque_limits_ok(weakest),
+        "motor_randomization",
+        f"small enough that the torque limits input_cap * U_max stay in [{TORQUE_LIMIT_RANGE[0]:g}, "
+        f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {np.asarray(weakest.u_limit)}",
+        r,
+    )
+
+
+def _check_setting(name: str, value: Any, dtype: np.dtype) -> Any:
+    spec = FIELD_RANGES[name]
+    if spec.kind == "bool":
+        require(isinstance(value, (bool, np.bool_)), name, "a bool (True or False)", value, TypeError)
+        return bool(value)
+    if spec.kind == "choice":
+        require(isinstance(value, str), name, f"a string, one of {spec.choices}", value, TypeError)
+        require(value in spec.choices, name, spec.allowed(), value)
+        return str(value)
+    if spec.kind == "int":
+        require(
+            isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)),
+            name,
+            "an integer (a Python or numpy int, not a bool)",
+            value,
+            TypeError,
+        )
+        check_values(name, spec, as_float64(name, value), value, dtype)
+        return int(value)
+    require(is_real_scalar(value), name, "a real number (int or float, not a bool or a string)", value, TypeError)
+    check_values(name, spec, as_float64(name, value), value, dtype)
+    return float(value)
+
+
+def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
+    """`value` checked for type, shape and range, as an array in `dtype`."""
+    spec, shape = FIELD_RANGES[name], _PARAM_SHAPES.get(name, ())
+    what = f"a real number or an array-like of real numbers of shape {shape}" if shape else "a real number"
+    require(is_real_array_like(value), name, f"{what} (not a bool, a string or None)", value, TypeError)
+    array = as_float64(name, value)
     if array.shape != shape:
-        if array.ndim == 0 and shape:
-            array = np.full(shape, float(array))
-        else:
-            raise ValueError(f"{name} must have shape {shape} (or be a scalar to broadcast), got {array.shape}")
-    return array
+        require(
+            array.ndim == 0 and bool(shape),
+            name,
+            f"of shape {shape} (or a scalar to broadcast); its shape is {array.shape}",
+            value,
+        )
+        array = np.full(shape, array)
+    return check_values(name, spec, array, value, dtype)
 
 
-def _validate_values(arrays: dict[str, np.ndarray]) -> None:
-    for name, array in arrays.items():
-        _require(bool(np.all(np.isfinite(array))), name, "finite values", array)
-    for name in _POSITIVE:
-        _require(bool(np.all(arrays[name] > 0)), name, "values > 0", arrays[name])
-    for name in _NON_NEGATIVE:
-        _require(bool(np.all(arrays[name] >= 0)), name, "values >= 0", arrays[name])
-    cap = arrays["input_cap"]
-    _require(bool(np.all((cap > 0) & (cap <= 1))), "input_cap", "fractions of U_max in (0, 1]", cap)
-    w_hover = math.sqrt(arrays["mass"] * arrays["gravity"] / (4 * arrays["thrust_coeff"]))
-    _require(
-        float(arrays["w_max"]) > w_hover,
+def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
+    w_hover = float(params.w_hover)
+    require(
+        bool(params.w_max > params.w_hover),
         "w_max",
-        f"above the hover speed sqrt(m g / 4 b) = {w_hover:.2f} rad/s",
-        arrays["w_max"],
+        f"above the hover speed sqrt(m g / 4 b) = {w_hover:.6g} rad/s (mass={given['mass']!r}, "
+        f"gravity={given['gravity']!r}, thrust_coeff={given['thrust_coeff']!r})",
+        given["w_max"],
     )
-    _require(
-        float(np.sum(arrays["q_coeffs"]) + np.sum(arrays["r_coeffs"])) > 0,
+    low, high = TORQUE_LIMIT_RANGE
+    require(
+        _torque_limits_ok(params),
+        "input_cap",
+        f"such that the torque limits input_cap * U_max lie in [{low:g}, {high:g}] N m; with U_max = "
+        f"{np.asarray(params.u_max).tolist()} N m (from arm, thrust_coeff, drag_coeff, w_max, mass, gravity) "
+        f"they are {np.asarray(params.u_limit).tolist()}",
+        given["input_cap"],
+    )
+    soft = np.asarray(params.soft_rate_limit)
+    rates = np.asarray(params.reference)[np.array(RATE_INDEX)]
+    require(
+        bool(np.all(np.abs(rates) <= soft)),
+        "reference",
+        f"within +-soft_rate_limit = {soft.tolist()} rad/s on its rates (entries 1, 3, 5)",
+        given["reference"],
+    )
+    require(
+        float(jnp.sum(params.q_coeffs) + jnp.sum(params.r_coeffs)) > 0,
         "q_coeffs",
-        "cost coefficients that do not all vanish (with r_coeffs)",
-        arrays["q_coeffs"],
+        f"cost coefficients that do not all vanish (with r_coeffs={given['r_coeffs']!r})",
+        given["q_coeffs"],
     )
 
 
-def _require(condition: bool, field: str, allowed: str, value: Any) -> None:
-    if not condition:
-        raise ValueError(f"{field} must be {allowed}; got {value!r}")
+def _torque_limits_ok(params: EnvParams) -> bool:
+    u_limit = np.asarray(params.u_limit)
+    low, high = TORQUE_LIMIT_RANGE
+    return bool(np.all(np.isfinite(u_limit) & (u_limit >= low) & (u_limit <= high)))

@@ -11,7 +11,6 @@ import numpy as np
 
 from quadsim_jax.config import ANGLE_INDEX, EnvParams
 
-
 Attitude = tuple[jax.Array, jax.Array]  # (angles (..., 3) [phi, theta, psi], rates (..., 3) [phidot, thetadot, psidot])
 
 
@@ -118,9 +117,21 @@ def saturate_at_motors(u: jax.Array, params: EnvParams) -> jax.Array:
 
 
 def wrap_angle(angle: jax.Array) -> jax.Array:
-    """Wraps angles to [-pi, pi) with a floor (vectorises, unlike the fmod behind jnp.mod)."""
+    """Wraps angles to [-pi, pi) with a floor (vectorises, unlike the fmod behind jnp.mod).
+
+    Every finite input lands in [-pi, pi) of its dtype (pi rounded to that dtype); non-finite inputs give NaN.
+    The floor formula's rounding can leave the interval by a few ulps next to odd multiples of pi, and by far
+    once |angle| is so large (~1e8 in float32, ~1e16 in float64) that its float spacing exceeds a turn; such
+    results are folded once more and clamped, so they stay in range although a float that coarse carries no
+    phase. Results the floor formula already puts inside are kept bit for bit.
+    """
     shifted = angle + np.pi
-    return shifted - (2.0 * np.pi) * jnp.floor(shifted * (0.5 / np.pi)) - np.pi
+    wrapped = shifted - (2.0 * np.pi) * jnp.floor(shifted * (0.5 / np.pi)) - np.pi
+    pi = jnp.asarray(np.pi, wrapped.dtype)
+    inside = (wrapped >= -pi) & (wrapped < pi)
+    folded = wrapped - (2.0 * np.pi) * jnp.floor((wrapped + np.pi) * (0.5 / np.pi))
+    folded = jnp.clip(folded, -pi, jnp.nextafter(pi, jnp.zeros_like(pi)))
+    return jnp.where(inside, wrapped, folded)
 
 
 def wrap_angles(x: jax.Array) -> jax.Array:

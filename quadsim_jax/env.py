@@ -10,11 +10,12 @@ import numpy as np
 from flax import struct
 
 from quadsim_jax import dynamics
-from quadsim_jax.config import ANGLE_INDEX, EnvConfig, EnvParams, make_params
+from quadsim_jax.config import ANGLE_INDEX, PARAM_DEFAULTS, EnvConfig, EnvParams, check_compatible, make_params
 from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
 
 OBS_SIZE = 6
 ACTION_SIZE = 3
+NONFINITE_REWARD = -1.0  # reported for a non-finite step's reward: the floor of rewards inside the soft limits
 
 
 @struct.dataclass
@@ -30,7 +31,7 @@ class EnvState:
     step: jax.Array  # () int32 env steps taken in this episode
     time: jax.Array  # () s, t_start + step / control_freq
     reward: jax.Array  # () reward of the last step
-    terminated: jax.Array  # () bool: a rate left its soft limit or the state turned non-finite
+    terminated: jax.Array  # () bool: a rate left its soft limit, or the state, observation or reward is non-finite
     truncated: jax.Array  # () bool: the episode reached t_end without terminating
     final_obs: jax.Array  # (6,) observation before an auto-reset replaced it (obs otherwise)
     params: EnvParams  # physical parameters of this episode (per env under domain randomisation)
@@ -48,10 +49,20 @@ class QuadSimEnv:
 
     - observation: float (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi).
     - action: float (3,) in [-1, 1], scaled to torques `a * params.u_limit`; values outside are clipped
-      and non-finite entries are replaced by 0 (no torque), so no action can poison the state.
+      and non-finite entries are replaced by 0 (no torque), so no action can poison the state. One env takes
+      shape (3,) exactly (checked when traced: anything else is a ValueError); step a batch with `jax.vmap`.
+    - torque: within +-`params.u_limit`, except that with `motor_saturation` clipped rotors can cross-couple
+      into yaw (|U3| up to the rotor envelope 2 k w_max^2); roll and pitch never exceed their command.
     - reward: float () `-(e'Qe + u'Ru) / (sum q_c + sum r_c)` on the true error after the step.
-    - termination: a rate leaves its soft limit (if `terminate_on_soft_limit`) or the state is non-finite.
+    - termination: a rate leaves its soft limit (if `terminate_on_soft_limit`), or the state, the
+      observation or the reward of the step is non-finite. Such a step still reports finite values: a
+      non-finite reward reads `NONFINITE_REWARD` = -1 (the lowest reward of any state inside the soft limits
+      at zero rate reference and torques within `u_limit`; the later original QuadSim code also returns -1
+      and ends the episode on a NaN action or a failed integration), non-finite observation entries read 0
+      (in `obs` and `final_obs`); `x` keeps the non-finite state, for diagnosis, until the next reset.
     - truncation: `t_end` reached; never reported as termination.
+    - angles: wrapped to [-pi, pi) after every step and at reset (the initial state's and a constant
+      reference's angles may be given as any finite value; `make` stores them wrapped).
     """
 
     config: EnvConfig = struct.field(pytree_node=False)
@@ -78,7 +89,7 @@ class QuadSimEnv:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control period with `action` held over the integrator substeps."""
         cfg, params = self.config, state.params
-        action = sanitize_action(action)
+        action = sanitize_action(_check_action(action))
         if cfg.action_delay:
             queue = jnp.concatenate([state.action_queue[1:], action[None]], axis=0)
             action = state.action_queue[0]
@@ -104,9 +115,11 @@ class QuadSimEnv:
         else:
             x_measured, obs = x, error
         step = state.step + 1
-        terminated = ~jnp.all(jnp.isfinite(x))
+        r = reward(error, torque, params)
+        terminated = ~(jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(obs)) & jnp.isfinite(r))
         if cfg.terminate_on_soft_limit:
             terminated |= exceeds_soft_limits(x, params)
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return state.replace(
             x=x,
             x_measured=x_measured,
@@ -115,7 +128,7 @@ class QuadSimEnv:
             action_queue=queue,
             step=step,
             time=self._time(step),
-            reward=reward(error, torque, params),
+            reward=jnp.where(jnp.isfinite(r), r, NONFINITE_REWARD),
             terminated=terminated,
             truncated=(step >= cfg.episode_steps) & ~terminated,
             final_obs=obs,
@@ -140,10 +153,9 @@ class QuadSimEnv:
             truncated=state.truncated,
             final_obs=state.obs,
         )
-        pick = lambda new, old: jnp.where(state.done, new, old)  # noqa: E731
         if params is not None or self.config.randomizes_params:
-            return jax.tree.map(pick, fresh, state)
-        merged = jax.tree.map(pick, fresh.replace(params=None), state.replace(params=None))
+            return select(state.done, fresh, state)
+        merged = select(state.done, fresh.replace(params=None), state.replace(params=None))
         return merged.replace(params=state.params)
 
     def next_episode(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
@@ -215,19 +227,20 @@ class QuadSimEnv:
         if self.config.random_initial_attitude:
             angles = jax.random.uniform(key, (3,), x.dtype, -jnp.pi, jnp.pi)
             x = x.at[np.array(ANGLE_INDEX)].set(angles)
-        return x
+        return wrap_state_angles(x)
 
     def _draw_reference(self, key, params):
         mode = self.config.reference_mode
+        given = wrap_state_angles(params.reference)
         if mode == "constant":
-            return params.reference
+            return given
         dtype = params.reference.dtype
         k_angles, k_axis = jax.random.split(key)
         angles = jax.random.uniform(k_angles, (3,), dtype, -jnp.pi, jnp.pi)
         if mode == "random_axis":
             axis = jax.random.randint(k_axis, (), 0, 3)
-            angles = jnp.where(jnp.arange(3) == axis, angles, params.reference[np.array(ANGLE_INDEX)])
-        return jnp.zeros(OBS_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles)
+            angles = jnp.where(jnp.arange(3) == axis, angles, given[np.array(ANGLE_INDEX)])
+        return wrap_state_angles(jnp.zeros(OBS_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles))
 
     def _draw_params(self, key, params):
         cfg = self.config
@@ -243,6 +256,35 @@ class QuadSimEnv:
             thrust_coeff=params.thrust_coeff * motor_scale[0],
             drag_coeff=params.drag_coeff * motor_scale[1],
         )
+
+
+def _check_action(action: jax.Array) -> jax.Array:
+    """One env's action as an array; its shape is static, so a wrong one fails here, when traced."""
+    action = jnp.asarray(action)
+    if action.shape != (ACTION_SIZE,):
+        raise ValueError(
+            f"action must have shape ({ACTION_SIZE},), one env's command in [-1, 1]^{ACTION_SIZE}; got an action "
+            f"of shape {action.shape}. A batch of envs steps through jax.vmap (e.g. jax.vmap(env.step) over "
+            f"states and actions with a leading batch axis); nothing is broadcast."
+        )
+    if not (jnp.issubdtype(action.dtype, jnp.floating) or jnp.issubdtype(action.dtype, jnp.integer)):
+        raise TypeError(f"action must hold real numbers (a float or int dtype); got dtype {action.dtype}")
+    return action
+
+
+def select(mask: jax.Array, new: Any, old: Any) -> Any:
+    """The pytree of `new`'s leaves where `mask` holds and `old`'s elsewhere; `mask`'s shape leads every leaf's."""
+
+    def pick(a, b):
+        return jnp.where(jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(a) - mask.ndim)), a, b)
+
+    return jax.tree.map(pick, new, old)
+
+
+def wrap_state_angles(x: jax.Array) -> jax.Array:
+    """`x` (..., 6) with angle entries outside [-pi, pi) wrapped into it; entries already inside keep their bits."""
+    inside = (x >= -np.pi) & (x < np.pi)
+    return jnp.where(inside, x, dynamics.wrap_angles(x))
 
 
 def sanitize_action(action: jax.Array) -> jax.Array:
@@ -277,17 +319,27 @@ _CONFIG_FIELDS = {f for f in EnvConfig.__dataclass_fields__}
 def make(**kwargs: Any) -> QuadSimEnv:
     """Builds an environment; each keyword is an `EnvConfig` field or an `EnvParams` field.
 
-    Giving `reference` without `reference_mode` selects the constant reference.
+    Giving `reference` without `reference_mode` selects the constant reference. Every value is validated
+    (`quadsim_jax.config.FIELD_RANGES`: TypeError for a wrong type, ValueError otherwise, naming the field);
+    the angles of `initial_state` and `reference` are stored wrapped to [-pi, pi).
     """
+    unknown = set(kwargs) - _CONFIG_FIELDS - set(PARAM_DEFAULTS)
+    if unknown:
+        raise TypeError(
+            f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(PARAM_DEFAULTS)}; "
+            f"or a setting: {sorted(_CONFIG_FIELDS)}"
+        )
     config_kwargs = {k: v for k, v in kwargs.items() if k in _CONFIG_FIELDS}
     param_kwargs = {k: v for k, v in kwargs.items() if k not in _CONFIG_FIELDS}
     if kwargs.get("reference") is not None and "reference_mode" not in kwargs:
         config_kwargs["reference_mode"] = "constant"
-    try:
-        params = make_params(**param_kwargs)
-    except TypeError as error:
-        raise TypeError(f"{error}; or a setting: {sorted(_CONFIG_FIELDS)}") from None
-    return QuadSimEnv(config=EnvConfig(**config_kwargs), params=params)
+    config = EnvConfig(**config_kwargs)
+    params = make_params(**param_kwargs)
+    check_compatible(config, params)
+    params = params.replace(
+        initial_state=wrap_state_angles(params.initial_state), reference=wrap_state_angles(params.reference)
+    )
+    return QuadSimEnv(config=config, params=params)
 
 
 PAPER_INITIAL_STATE = (np.pi / 4, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -9,12 +9,20 @@ the reference is 1, whatever the step's sign.
   it that `s` reaches 0.9; crossings are located by linear interpolation between samples.
 - settling time: time from `t[0]` after which `|r - y| <= 0.02 |S|` holds to the end (the band is 2 % of the step
   around the reference, not around the final value; for angles the error is wrapped, so settling on `r + 2 pi`
-  counts); the entry into the band is interpolated.
+  counts); the entry into the band is interpolated. It is the entry after the *last* sample outside the band,
+  so a response that enters the band, leaves it and re-enters settles at the last entry: an episode counts as
+  settled only if every sample from its settling time on is inside the band.
 - overshoot: `100 * max(0, max_t s - 1)`, percent of the step.
 - peak time: time from `t[0]` of the first maximum of `s`.
 - steady-state error: `|mean(r - y)|` (wrapped for angles) over the last `steady_fraction` (10 %) of the
   samples, in units of `y`.
 - total reward and computation time are not functions of one signal: `episode_metrics` adds them.
+
+`episode_metrics` measures phi, theta and psi (state entries 0, 2, 4): `rise_time_phi`, ..., `settled_psi`,
+with the plain names (`rise_time`, ...) the mean over the three axes (over those with a defined value) and
+`rose` / `settled` true only where all three axes rose / settled. An episode that terminated (a rate left its
+soft limit, or the state went non-finite) diverged: its signal metrics are NaN, not the numbers its runaway
+state would give, and its flags are False.
 
 Where the paper's code matched samples against 10 % and 90 % of the *final* value with a tolerance (so a start
 at pi/4 towards 1 reported a rise time of 0), this measures from the initial value, interpolates crossings
@@ -39,6 +47,8 @@ ZERO_STEP = 1e-9
 
 SIGNAL_METRICS = ("rise_time", "settling_time", "overshoot", "peak_time", "steady_state_error")
 METRICS = ("computation_time", *SIGNAL_METRICS, "total_reward")
+AXES = {"phi": 0, "theta": 2, "psi": 4}  # axis name -> its angle's state entry
+SIGNAL_FLAGS = ("rose", "settled")
 UNITS = {
     "computation_time": "s",
     "rise_time": "s",
@@ -143,20 +153,30 @@ def _wrap(angle):
     return jnp.mod(angle + jnp.pi, 2.0 * jnp.pi) - jnp.pi
 
 
-def episode_metrics(trajectory, axis: int = 0, computation_time: float | jax.Array = jnp.nan) -> dict[str, jax.Array]:
-    """All metrics of (a batch of) `quadsim_jax.Trajectory` on state entry `axis` (0 = phi), Table-3 order.
+def episode_metrics(trajectory, computation_time: float | jax.Array = jnp.nan) -> dict[str, jax.Array]:
+    """Metrics of (a batch of) `quadsim_jax.Trajectory` per axis and as 3-axis means, Table-3 order first.
 
     `computation_time` (seconds, measured by the caller) is broadcast to the batch.
     """
-    angle = axis % 2 == 0
-    signal = trajectory.x[..., axis]
-    reference = trajectory.reference[..., 0, axis]
-    out = step_metrics(trajectory.time, signal, reference, angle=angle)
     total = trajectory.total_reward
+    terminated = jnp.any(trajectory.terminated, axis=-1)
+    per_axis = {}
+    for name, entry in AXES.items():
+        out = step_metrics(trajectory.time, trajectory.x[..., entry], trajectory.reference[..., 0, entry])
+        for metric in SIGNAL_METRICS:
+            per_axis[f"{metric}_{name}"] = jnp.where(terminated, jnp.nan, out[metric])
+        for flag in SIGNAL_FLAGS:
+            per_axis[f"{flag}_{name}"] = out[flag] & ~terminated
+    means = {}
+    for metric in SIGNAL_METRICS:
+        stacked = jnp.stack([per_axis[f"{metric}_{name}"] for name in AXES])
+        means[metric] = jnp.nanmean(stacked, axis=0)
+    flags = {flag: jnp.all(jnp.stack([per_axis[f"{flag}_{name}"] for name in AXES]), axis=0) for flag in SIGNAL_FLAGS}
     return {
         "computation_time": jnp.broadcast_to(jnp.asarray(computation_time, total.dtype), total.shape),
-        **{name: out[name] for name in SIGNAL_METRICS},
+        **means,
         "total_reward": total,
-        "rose": out["rose"],
-        "settled": out["settled"],
+        **flags,
+        "terminated": terminated,
+        **per_axis,
     }

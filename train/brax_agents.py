@@ -138,19 +138,19 @@ def train_brax(algo: str, config: dict[str, Any], seed: int, env: BraxQuadSimEnv
     return params, history, time.perf_counter() - start
 
 
-SAC_TRAINER_FLAGS = ("grad_updates_per_step", "tau", "min_replay_size", "max_replay_size", "batch_size")
+SAC_TRAINER_FLAGS = (
+    "num_timesteps", "discounting", "reward_scaling", "grad_updates_per_step", "tau", "min_replay_size",
+    "max_replay_size", "batch_size",
+)  # fmt: skip
 APG_TRAINER_FLAGS = ("horizon_length", "max_gradient_norm", "use_schedule", "schedule_decay")
 
 
 def brax_trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -> dict[str, Any]:
     """Keyword arguments of brax's SAC or APG `train` from the resolved hyperparameters."""
     common = {
-        "num_timesteps": hyper["num_timesteps"],
         "episode_length": episode_length,
         "num_envs": hyper["num_envs"],
         "learning_rate": hyper["learning_rate"],
-        "discounting": hyper["discounting"],
-        "reward_scaling": hyper["reward_scaling"],
         "normalize_observations": hyper["normalize_observations"],
         "num_evals": hyper["num_evals"],
         "num_eval_envs": hyper["num_eval_envs"],
@@ -160,7 +160,6 @@ def brax_trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -
     if algo == "sac":
         return {**common, **{name: hyper[name] for name in SAC_TRAINER_FLAGS}}
     steps_per_update = hyper["num_envs"] * hyper["horizon_length"]
-    common.pop("reward_scaling")
     policy_updates = max(1, math.ceil(hyper["num_timesteps"] / steps_per_update))
     return {**common, "policy_updates": policy_updates, **{name: hyper[name] for name in APG_TRAINER_FLAGS}}
 
@@ -239,7 +238,7 @@ def evaluate_seeds(algo: str, policies: list, seeds: list[int], config: dict[str
         {f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)},
         str(out / "step_response.png"),
     )
-    print("\nThe paper's test (x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s); metrics on phi:\n")
+    print("\nThe paper's test (x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s); metrics on phi, theta, psi:\n")
     print(pathlib.Path(md_path).read_text())
     results = {"paper": paper}
     if config["eval_episodes"]:

@@ -7,7 +7,7 @@ import dataclasses
 import os
 from typing import Any
 
-from quadsim_jax.agents.ppo import LR_SCHEDULES, PPOConfig
+from quadsim_jax.agents.ppo_config import LR_SCHEDULES, PPOConfig
 from quadsim_jax.config import INTEGRATORS, PARAM_DEFAULTS, REFERENCE_MODES, RESET_MODES, EnvConfig
 from quadsim_jax.env import make
 from train.cli import HelpFormatter, Parser, UsageError, versions
@@ -62,8 +62,6 @@ BRAX_COMMON: dict[str, tuple[Any, str]] = {
     "num_timesteps": (None, "env steps to train for"),
     "num_envs": (None, "parallel training envs (split across local devices)"),
     "learning_rate": (1e-3, "Adam learning rate"),
-    "discounting": (0.98, "discount factor per control step"),
-    "reward_scaling": (1.0, "factor on the reward seen by the learner"),
     "normalize_observations": (True, "running mean/std observation normaliser (saved with the policy)"),
     "num_evals": (6, "evaluations (progress lines) over the run, the first before training"),
     "num_eval_envs": (1, "episodes of the paper's test per evaluation during training"),
@@ -74,6 +72,8 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "num_timesteps": (500_000, "env steps to train for"),
         "num_envs": (128, "parallel training envs (split across local devices)"),
         "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+        "discounting": (0.98, "discount factor per control step"),
+        "reward_scaling": (1.0, "factor on the reward seen by the learner"),
         "batch_size": (256, "transitions per gradient step"),
         "grad_updates_per_step": (8, "gradient steps per env step of the whole batch"),
         "tau": (0.005, "target-network Polyak rate"),

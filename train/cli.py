@@ -21,11 +21,11 @@ class UsageError(ValueError):
 
 
 class Parser(argparse.ArgumentParser):
-    """An `ArgumentParser` whose errors are one line naming the problem (no usage dump) and exit 2."""
+    """An `ArgumentParser` whose errors are `UsageError`s: one line naming the problem, no usage dump."""
 
     def error(self, message: str):
-        """Prints `prog: error: message` and exits with status 2."""
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        """Raises `UsageError(message)`."""
+        raise UsageError(f"{message} (see {self.prog} --help)")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -23,7 +23,7 @@ from gymnasium import spaces
 
 from quadsim_jax import dynamics, render
 from quadsim_jax.config import RATE_INDEX
-from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make
+from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
 NOISE_SIGMAS = 10.0  # Gaussian noise is bounded at this many standard deviations in the observation bounds
 SEED_MODULUS = 2**32  # a seed selects the key jax.random.PRNGKey(seed mod SEED_MODULUS)
@@ -130,11 +130,13 @@ def _from_words(words: jax.Array, shape: tuple[int, ...], dtype: jnp.dtype) -> j
 
 
 def observation_bound(env: QuadSimEnv) -> np.ndarray:
-    """(6,) finite bound on |observation|: pi on angle errors, a momentum bound on rate errors.
+    """(6,) bound on |observation|: pi on angle errors, a momentum bound on rate errors (plus the reference's).
 
     Rates: |I w| grows at most by the torque norm (Euler's equations keep |L| under zero torque), from at
     most the soft limit (or the initial rates) under the heaviest randomised inertia; Gaussian noise is
-    bounded at `NOISE_SIGMAS` standard deviations.
+    bounded at `NOISE_SIGMAS` standard deviations. The premise is soft-limit termination: without it the
+    discrete integrators need not keep |I w| (explicit Euler grows it every substep), so the rate bounds are
+    infinite.
     """
     cfg, params = env.config, env.params
     r_i, r_m = cfg.inertia_randomization, cfg.motor_randomization
@@ -155,7 +157,9 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
         measure = measure[rates]
     momentum = np.linalg.norm(i_high * start) + growth * (cfg.t_end - cfg.t_start)
     bound = np.full(OBS_SIZE, np.pi)
-    bound[rates] = momentum / i_low.min() + measure
+    bound[rates] = momentum / i_low.min() + measure + np.abs(np.asarray(params.reference)[rates])
+    if not cfg.terminate_on_soft_limit:
+        bound[rates] = np.inf
     return bound
 
 
@@ -205,14 +209,14 @@ class BatchedCore:
     def reset(self, words: jax.Array, seeds: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Fresh episodes keyed by `PRNGKey(seed)` where `mask`; the others keep their state."""
         fresh = jax.vmap(self.env.reset)(jax.vmap(jax.random.PRNGKey)(seeds))
-        state = _select(mask, fresh, self.codec.unpack(words))
+        state = select(mask, fresh, self.codec.unpack(words))
         return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
     def next_episode(self, words: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The core's next episode from each state's own key where `mask`."""
         state = self.codec.unpack(words)
-        state = _select(mask, jax.vmap(self.env.next_episode)(state), state)
+        state = select(mask, jax.vmap(self.env.next_episode)(state), state)
         return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
@@ -229,7 +233,7 @@ class BatchedCore:
         """
         state = self.codec.unpack(words)
         stepped = jax.vmap(self.env.step)(state, actions)
-        state = _select(state.done, jax.vmap(self.env.next_episode)(state), stepped)
+        state = select(state.done, jax.vmap(self.env.next_episode)(state), stepped)
         return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
@@ -255,13 +259,6 @@ class BatchedCore:
 def ended(out: dict[str, np.ndarray]) -> np.ndarray:
     """(num_envs,) bool: whose step just ended an episode, from host outputs."""
     return (out["terminated"][:, 0] > 0) | (out["truncated"][:, 0] > 0)
-
-
-def _select(mask: jax.Array, new: EnvState, old: EnvState) -> EnvState:
-    def pick(a, b):
-        return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
-
-    return jax.tree.map(pick, new, old)
 
 
 def variant_label(env: QuadSimEnv) -> str:

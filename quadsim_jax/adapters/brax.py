@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
-from quadsim_jax.env import EnvState, QuadSimEnv, make
+from quadsim_jax.env import EnvState, QuadSimEnv, make, select
 
 # isort: split
 from brax.envs.base import Env, State, Wrapper
@@ -105,7 +105,7 @@ class AutoResetWrapper(Wrapper):
         done = nstate.done
         core = self.unwrapped.core
         fresh = jax.vmap(core.next_episode)(nstate.pipeline_state)
-        pipeline_state = jax.tree.map(lambda new, old: _where(done, new, old), fresh, nstate.pipeline_state)
+        pipeline_state = select(done > 0, fresh, nstate.pipeline_state)
         steps = info["steps"] * (1 - state.done) + 1
         metrics = info["episode_metrics"]
         episode_metrics = {
@@ -120,10 +120,6 @@ class AutoResetWrapper(Wrapper):
             final_obs=nstate.obs,
         )
         return nstate.replace(pipeline_state=pipeline_state, obs=pipeline_state.obs, info=info)
-
-
-def _where(done: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
-    return jnp.where(jnp.reshape(done, done.shape + (1,) * (new.ndim - done.ndim)) > 0, new, old)
 
 
 def wrap_for_training(

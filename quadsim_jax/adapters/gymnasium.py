@@ -16,8 +16,8 @@ import gymnasium
 import jax
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.wrappers import TimeLimit
 from gymnasium.vector.utils import batch_space
+from gymnasium.wrappers import TimeLimit
 
 from quadsim_jax import render
 from quadsim_jax.adapters._batched import (

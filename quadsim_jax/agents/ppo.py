@@ -15,7 +15,6 @@ after SGD, as brax does.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import operator
@@ -31,6 +30,7 @@ from flax import struct
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
+from quadsim_jax.agents.ppo_config import PPOConfig
 from quadsim_jax.rollout import rollout, stateless
 
 # isort: split
@@ -41,89 +41,6 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 
 DEVICE_AXIS = "devices"
-LR_SCHEDULES = ("NONE", "ADAPTIVE_KL")
-
-
-@dataclasses.dataclass(frozen=True)
-class PPOConfig:
-    """PPO hyperparameters (brax's names); `validate` raises ValueError naming a bad field."""
-
-    num_timesteps: int = 2_000_000
-    num_envs: int = 256
-    learning_rate: float = 3e-3
-    discounting: float = 0.99
-    reward_scaling: float = 10.0
-    normalize_observations: bool = True
-    num_evals: int = 6
-    num_eval_envs: int = 1
-    unroll_length: int = 10
-    batch_size: int = 256
-    num_minibatches: int = 16
-    num_updates_per_batch: int = 8
-    entropy_cost: float = 0.0
-    clipping_epsilon: float = 0.3
-    gae_lambda: float = 0.95
-    max_grad_norm: float = 1.0  # 0 turns clipping off
-    learning_rate_schedule: str = "NONE"
-    desired_kl: float = 0.01
-    learning_rate_schedule_min_lr: float = 1e-5
-    learning_rate_schedule_max_lr: float = 1e-2
-    max_devices_per_host: int = 0  # 0: every local device
-    deterministic_eval: bool = True
-
-    def validate(self, devices: int) -> None:
-        """Raises ValueError if the settings cannot run on `devices` devices."""
-        for name in (
-            "num_timesteps",
-            "num_envs",
-            "num_evals",
-            "num_eval_envs",
-            "unroll_length",
-            "batch_size",
-            "num_minibatches",
-            "num_updates_per_batch",
-        ):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1; got {getattr(self, name)}")
-        if self.learning_rate_schedule not in LR_SCHEDULES:
-            raise ValueError(
-                f"learning_rate_schedule must be one of {LR_SCHEDULES}; got {self.learning_rate_schedule!r}"
-            )
-        for name in ("learning_rate", "desired_kl"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive; got {getattr(self, name)}")
-        if self.max_grad_norm < 0 or self.max_devices_per_host < 0:
-            raise ValueError("max_grad_norm and max_devices_per_host must be >= 0 (0: off / all devices)")
-        if self.num_envs % devices or self.batch_size % devices:
-            raise ValueError(
-                f"num_envs and batch_size must be multiples of the {devices} devices; got {self.num_envs}, "
-                f"{self.batch_size}"
-            )
-        if (self.batch_size * self.num_minibatches) % self.num_envs:
-            raise ValueError(
-                f"batch_size * num_minibatches must be a multiple of num_envs={self.num_envs}; "
-                f"got {self.batch_size} * {self.num_minibatches}"
-            )
-
-    @property
-    def steps_per_update(self) -> int:
-        """Env steps of one training step (one batch of rollouts and its SGD epochs), per seed."""
-        return self.batch_size * self.num_minibatches * self.unroll_length
-
-    @property
-    def updates_per_eval(self) -> int:
-        """Training steps between two evaluations, as brax counts them."""
-        return math.ceil(self.num_timesteps / (max(self.num_evals - 1, 1) * self.steps_per_update))
-
-    @property
-    def num_epochs(self) -> int:
-        """Evaluation intervals after the first evaluation."""
-        return max(self.num_evals - 1, 1)
-
-    @property
-    def total_steps(self) -> int:
-        """Env steps `train` runs per seed: `num_timesteps` rounded up to whole training steps."""
-        return self.num_epochs * self.updates_per_eval * self.steps_per_update
 
 
 @struct.dataclass
@@ -308,9 +225,11 @@ def make_train(env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv, config: PPOConfig,
 
 
 class TrainResult(NamedTuple):
-    """What `train` returns: per-seed `(normalizer, policy, value)` params and the progress history."""
+    """What `train` returns: per seed, the final and the best-evaluated `(normalizer, policy, value)` params."""
 
     params: list[tuple]
+    best_params: list[tuple]  # the params of each seed's best mean evaluation reward
+    best_steps: list[int]  # env steps at which each seed's best params were evaluated
     history: list[dict[str, Any]]  # one entry per evaluation: env_steps, wall_s, eval_rewards (seeds, episodes), ...
 
 
@@ -376,7 +295,26 @@ def train(
         if progress is not None:
             progress(entry)
 
-    report(0, evaluate(states), {}, math.nan)
+    def learned(states) -> list[tuple]:
+        first = jax.device_get(jax.tree.map(lambda x: x[0], states))
+        every = (first.normalizer_params, first.params.policy, first.params.value)
+        return [jax.tree.map(operator.itemgetter(i), every) for i in range(len(seeds))]
+
+    best_reward = [-math.inf] * len(seeds)
+    best_params: list[tuple | None] = [None] * len(seeds)
+    best_steps = [0] * len(seeds)
+
+    def keep_best(steps: int, rewards: jax.Array) -> None:
+        means = jax.device_get(rewards).mean(axis=-1)
+        improved = [i for i, m in enumerate(means) if m > best_reward[i]]
+        if improved:
+            current = learned(states)
+            for i in improved:
+                best_reward[i], best_params[i], best_steps[i] = float(means[i]), current[i], steps
+
+    rewards = evaluate(states)
+    report(0, rewards, {}, math.nan)
+    keep_best(0, rewards)
     for epoch_index in range(config.num_epochs):
         tic = time.perf_counter()
         states, metrics = epoch(states)
@@ -384,7 +322,5 @@ def train(
         steps = (epoch_index + 1) * config.updates_per_eval * config.steps_per_update
         sps = config.updates_per_eval * config.steps_per_update * len(seeds) / (time.perf_counter() - tic)
         report(steps, rewards, metrics, sps)
-    first_device = jax.device_get(jax.tree.map(lambda x: x[0], states))
-    learned = (first_device.normalizer_params, first_device.params.policy, first_device.params.value)
-    params = [jax.tree.map(operator.itemgetter(i), learned) for i in range(len(seeds))]
-    return TrainResult(params=params, history=history)
+        keep_best(steps, rewards)
+    return TrainResult(params=learned(states), best_params=best_params, best_steps=best_steps, history=history)

@@ -1,6 +1,12 @@
 """Evaluation: the paper's step test and its robust battery, tables and figures."""
 
-from quadsim_jax.evaluation.figures import plot_responses, response_figure, training_curve_figure
+from quadsim_jax.evaluation.figures import (
+    attitude_gif,
+    plot_responses,
+    response_figure,
+    step_response_figure,
+    training_curve_figure,
+)
 from quadsim_jax.evaluation.paper import (
     ALL_VARIANTS,
     EvalResult,
@@ -11,20 +17,23 @@ from quadsim_jax.evaluation.paper import (
     resolve_policy,
     robust_envs,
 )
-from quadsim_jax.evaluation.tables import FLAGS, summarize, write_tables
+from quadsim_jax.evaluation.tables import FLAGS, markdown, summarize, write_tables
 
 __all__ = [
     "ALL_VARIANTS",
     "FLAGS",
     "EvalResult",
     "PolicyLike",
+    "attitude_gif",
     "evaluate",
     "evaluate_robust",
+    "markdown",
     "paper_envs",
     "plot_responses",
     "resolve_policy",
     "response_figure",
     "robust_envs",
+    "step_response_figure",
     "summarize",
     "training_curve_figure",
     "write_tables",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import jax
@@ -9,10 +10,15 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadsim_jax import variants as variants_lib
+from quadsim_jax.metrics import AXES, SETTLING_BAND
 from quadsim_jax.rollout import Trajectory
 
 STATE_LABELS = ("phi", "phidot", "theta", "thetadot", "psi", "psidot")
 STATE_UNITS = ("rad", "rad/s", "rad", "rad/s", "rad", "rad/s")
+TORQUE_LABELS = ("U1 (roll)", "U2 (pitch)", "U3 (yaw)")
+# The reference is drawn dashed, so no policy gets "--".
+LINE_STYLES = ("-", "-.", ":", (0, (3, 1, 1, 1, 1, 1)), (0, (8, 2, 2, 2)), (0, (1, 1)), (0, (3, 4, 1, 4)))
+PAPER_TEST = "the paper's step test: x0 = [pi/4, 0, 0, 0, 0, 0], reference [1, 0, 1, 0, 1, 0]"
 
 
 def save(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> str:
@@ -23,51 +29,204 @@ def save(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> str:
     return path
 
 
-def response_figure(trajectories: dict[str, dict[str, Trajectory]], axis: int = 0, episode: int = 0) -> Figure:
+def _style(index: int) -> dict:
+    return {"color": f"C{index % 10}", "linestyle": LINE_STYLES[index % len(LINE_STYLES)], "lw": 1.3}
+
+
+def _episode(trajectory: Trajectory, episode: int = 0) -> Trajectory:
+    """Episode `episode` of a (possibly batched) trajectory, as NumPy arrays."""
+    traj = jax.tree.map(np.asarray, trajectory)
+    return jax.tree.map(lambda a: a[episode], traj) if traj.x.ndim == 3 else traj
+
+
+def _end(traj: Trajectory) -> int | None:
+    """Index into `time` / `x` of the state where the episode first terminated, or None."""
+    hits = np.flatnonzero(np.asarray(traj.terminated))
+    return int(hits[0]) + 1 if hits.size else None
+
+
+def _target(angle: np.ndarray, reference: float) -> tuple[float, float]:
+    """The reference the short way from `angle[0]` (where the unwrapped response heads) and the step's size."""
+    step = (reference - angle[0] + math.pi) % (2.0 * math.pi) - math.pi
+    return angle[0] + step, abs(step)
+
+
+def _draw(ax, time, values, end, **style) -> None:
+    """A line stopped at the termination index `end` (inclusive), marked there with an x and a dotted line."""
+    stop = len(values) if end is None else min(end + 1, len(values))
+    ax.plot(time[:stop], values[:stop], **style)
+    if end is not None and end < len(values):
+        label = None if any(line.get_label() == "terminated" for line in ax.lines) else "terminated"
+        ax.plot([time[end]], [values[end]], "x", color=style.get("color"), ms=8, mew=2, label=label)
+        ax.axvline(time[end], color=style.get("color"), linestyle=":", lw=1.0)
+
+
+def step_response_figure(trajectories: dict[str, Trajectory], title: str) -> Figure:
+    """One variant's episodes: rows phi, theta, psi; columns angle (with reference and 2 % band), rate, torque."""
+    fig = Figure(figsize=(13, 8), layout="constrained")
+    axes = fig.subplots(3, 3, sharex=True)
+    for index, (label, trajectory) in enumerate(trajectories.items()):
+        traj = _episode(trajectory)
+        end = _end(traj)
+        style = {**_style(index), "label": label}
+        for row, entry in enumerate(AXES.values()):
+            angle = np.unwrap(traj.x[:, entry])
+            if index == 0:
+                target, step = _target(angle, float(traj.reference[0, entry]))
+                band = SETTLING_BAND * step
+                axes[row, 0].axhline(target, color="k", linestyle="--", lw=0.9, label="reference")
+                axes[row, 0].axhspan(target - band, target + band, color="0.5", alpha=0.2, label="2 % band")
+            _draw(axes[row, 0], traj.time, angle, end, **style)
+            _draw(axes[row, 1], traj.time, traj.x[:, entry + 1], end, **style)
+            torque_end = None if end is None else end - 1
+            _draw(axes[row, 2], traj.time[1:], traj.torque[:, row], torque_end, **style)
+    for row, entry in enumerate(AXES.values()):
+        axes[row, 0].set_ylabel(f"{STATE_LABELS[entry]} (rad, unwrapped)")
+        axes[row, 1].set_ylabel(f"{STATE_LABELS[entry + 1]} (rad/s)")
+        axes[row, 2].set_ylabel(f"{TORQUE_LABELS[row]} (N·m)")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    for col in range(3):
+        axes[-1, col].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    return fig
+
+
+def response_figure(
+    trajectories: dict[str, dict[str, Trajectory]], axis: int = 0, episode: int = 0, title: str | None = None
+) -> Figure:
     """Figure 2: state `axis` and its rate against time, one row per variant, one line per policy."""
     if axis % 2:
         raise ValueError(f"axis must be an angle entry (0, 2 or 4); got {axis}")
     variants = list(dict.fromkeys(v for per_policy in trajectories.values() for v in per_policy))
-    fig = Figure(figsize=(11, 2.6 * len(variants)), layout="tight")
+    fig = Figure(figsize=(11, 2.6 * len(variants) + 0.6), layout="constrained")
     axes = fig.subplots(len(variants), 2, squeeze=False, sharex=True)
+    batched = False
     for row, variant in enumerate(variants):
         reference_drawn = False
-        for policy, per_variant in trajectories.items():
+        for index, (policy, per_variant) in enumerate(trajectories.items()):
             if variant not in per_variant:
                 continue
-            traj = jax.tree.map(np.asarray, per_variant[variant])
-            if traj.x.ndim == 3:
-                traj = jax.tree.map(lambda a: a[episode], traj)
+            batched |= np.ndim(per_variant[variant].x) == 3
+            traj = _episode(per_variant[variant], episode)
+            end = _end(traj)
             for col, entry in enumerate((axis, axis + 1)):
-                axes[row, col].plot(traj.time, traj.x[:, entry], label=policy, lw=1.2)
+                _draw(axes[row, col], traj.time, traj.x[:, entry], end, label=policy, **_style(index))
                 if not reference_drawn:
                     axes[row, col].plot(traj.time, traj.reference[:, entry], "k--", lw=0.8, label="reference")
             reference_drawn = True
-        title = variants_lib.get(variant).title
+        name = variants_lib.get(variant).title
         for col, entry in enumerate((axis, axis + 1)):
-            axes[row, col].set_title(f"{title}: {STATE_LABELS[entry]}", fontsize=9)
+            axes[row, col].set_title(f"{name}: {STATE_LABELS[entry]}", fontsize=9)
             axes[row, col].set_ylabel(f"{STATE_LABELS[entry]} ({STATE_UNITS[entry]})")
             axes[row, col].grid(alpha=0.3)
     for col in range(2):
         axes[-1, col].set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=7, loc="best")
+    if title is None:
+        test = f"the robust battery, episode {episode}" if batched else PAPER_TEST
+        title = f"{STATE_LABELS[axis]} and {STATE_LABELS[axis + 1]} per variant, {test}"
+    fig.suptitle(title)
     return fig
 
 
-def plot_responses(trajectories: dict[str, dict[str, Trajectory]], path: str, axis: int = 0, episode: int = 0) -> str:
+def plot_responses(
+    trajectories: dict[str, dict[str, Trajectory]],
+    path: str,
+    axis: int = 0,
+    episode: int = 0,
+    title: str | None = None,
+) -> str:
     """`response_figure` written to `path`."""
-    return save(response_figure(trajectories, axis, episode), path)
+    return save(response_figure(trajectories, axis, episode, title), path)
 
 
-def training_curve_figure(histories: list[list[dict]], labels: list[str], title: str) -> Figure:
-    """Eval reward against env steps, one line per run."""
-    fig = Figure(figsize=(6, 3.5), layout="tight")
+def _curve(history: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Env steps, mean and 95 % CI half-width of one run's evaluations."""
+    steps, means, halves = [], [], []
+    for h in history:
+        if "eval_mean" in h:
+            mean = h["eval_mean"]
+        else:
+            mean = np.mean(h["eval_rewards"]) if "eval_rewards" in h else h.get("eval_reward", math.nan)
+        steps.append(float(h["env_steps"]))
+        means.append(float(mean))
+        halves.append(float(h.get("eval_ci95", math.nan)))
+    return np.array(steps), np.array(means), np.array(halves)
+
+
+def _limits(curves, skip_first: bool) -> tuple[float, float] | None:
+    lows, highs = [], []
+    for _, mean, half in curves:
+        sl = slice(1 if skip_first else 0, None)
+        pad = np.where(np.isfinite(half[sl]), half[sl], 0.0)
+        lows.append(mean[sl] - pad)
+        highs.append(mean[sl] + pad)
+    values = np.concatenate(lows + highs) if lows else np.array([])
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return None
+    return float(values.min()), float(values.max())
+
+
+def training_curve_figure(
+    histories: list[list[dict]], labels: list[str], title: str, ylabel: str = "evaluation reward"
+) -> Figure:
+    """Eval reward (mean with shaded 95 % CI) against env steps, one line per run.
+
+    The y-range covers the evaluations after the first; the first (of a still untrained policy) is left off the
+    scale, with a note, where it lies more than that range's height beyond it.
+    """
+    fig = Figure(figsize=(7, 4), layout="constrained")
     ax = fig.subplots()
-    for label, history in zip(labels, histories):
-        ax.plot([h["env_steps"] for h in history], [h["eval_reward"] for h in history], marker="o", label=label)
+    curves = [_curve(history) for history in histories]
+    for index, (label, (steps, mean, half)) in enumerate(zip(labels, curves)):
+        style = _style(index)
+        ax.plot(steps, mean, marker="o", ms=3, label=label, **style)
+        ok = np.isfinite(half) & np.isfinite(mean)
+        if ok.any():
+            ax.fill_between(steps, mean - half, mean + half, where=ok, color=style["color"], alpha=0.2, lw=0)
+    later = _limits(curves, skip_first=True) if all(len(c[0]) > 1 for c in curves) else None
+    off_scale = []
+    if later is not None:
+        lo, hi = later
+        span = max(hi - lo, 1e-3 * max(1.0, abs(hi)))
+        firsts = [float(c[1][0]) for c in curves if np.isfinite(c[1][0])]
+        off_scale = [v for v in firsts if not lo - span <= v <= hi + span]
+        lo = min([lo, *(v for v in firsts if v not in off_scale)])
+        hi = max([hi, *(v for v in firsts if v not in off_scale)])
+        margin = 0.08 * max(hi - lo, span)
+        ax.set_ylim(lo - margin, hi + margin)
+    if off_scale:
+        note = ", ".join(f"{v:.3g}" for v in off_scale)
+        ax.text(0.99, 0.02, f"first evaluation off the scale: {note}", transform=ax.transAxes, ha="right", fontsize=7)
+        ylabel = f"{ylabel}\n(first evaluation off the scale)"
     ax.set_xlabel("env steps")
-    ax.set_ylabel("total reward, paper's test")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return fig
+
+
+def attitude_gif(trajectory: Trajectory, path: str | os.PathLike, fps: float | None = None, stride: int = 5) -> str:
+    """Episode 0 of `trajectory` (up to its first termination) as an animated GIF at `path`; returns the path.
+
+    `fps` defaults to real time: 1 / (stride * dt).
+    """
+    from quadsim_jax.render import render_trajectory, save_gif
+
+    traj = _episode(trajectory)
+    end = _end(traj)
+    stop = len(traj.time) if end is None else end + 1
+    finite = np.all(np.isfinite(traj.x[:stop]), axis=1)
+    if not finite.all():
+        stop = max(1, int(np.argmin(finite)))
+    if fps is None:
+        fps = 1.0 / (int(stride) * float(traj.time[1] - traj.time[0]))
+    frames = render_trajectory(traj.x[:stop], traj.reference[:stop], traj.time[:stop], traj.torque[: stop - 1], stride)
+    path = os.fspath(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    save_gif(frames, path, fps)
+    return path

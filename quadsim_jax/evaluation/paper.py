@@ -4,9 +4,10 @@
 - `evaluate_robust(policy, num_episodes=...)`: random references, initial attitudes and noise seeds per variant.
 
 Results are keyed by variant name (`quadsim_jax.variants`). A policy argument is a `Policy` or a factory
-`env -> Policy` (for controllers built from an env's model). Metrics are those of `quadsim_jax.metrics` on
-phi by default; computation time is the wall time of one compiled episode rollout (compilation excluded), the
-median over `timing_repeats` calls.
+`env -> Policy` (for controllers built from an env's model). Metrics are those of
+`quadsim_jax.metrics.episode_metrics`: per axis (phi, theta, psi), their 3-axis means, and NaN for an episode
+that terminated (diverged); computation time is the wall time of one compiled episode rollout (compilation
+excluded), the median over `timing_repeats` calls.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from quadsim_jax import metrics as metrics_lib
@@ -66,19 +66,18 @@ def evaluate(
     policy: PolicyLike,
     key: jax.Array | None = None,
     variants=ALL_VARIANTS,
-    axis: int = 0,
     num_steps: int | None = None,
     timing_repeats: int = 3,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, EvalResult]:
-    """The paper's step test: one episode per variant, metrics on state entry `axis` (0 = phi)."""
+    """The paper's step test: one episode per variant."""
     key = jax.random.PRNGKey(0) if key is None else key
     envs = paper_envs(variants, **(env_kwargs or {}))
     results = {}
     for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
         run = jax.jit(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps))
         trajectory, seconds = _timed(run, variant_key, timing_repeats)
-        results[name] = _result(trajectory, axis, seconds)
+        results[name] = _result(trajectory, seconds)
     return results
 
 
@@ -87,7 +86,6 @@ def evaluate_robust(
     key: jax.Array | None = None,
     num_episodes: int = 100,
     variants=ALL_VARIANTS,
-    axis: int = 0,
     num_steps: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, EvalResult]:
@@ -104,7 +102,7 @@ def evaluate_robust(
         run = jax.jit(jax.vmap(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps)))
         keys = jax.random.split(variant_key, num_episodes)
         trajectory, seconds = _timed(run, keys, 1)
-        results[name] = _result(trajectory, axis, seconds / num_episodes)
+        results[name] = _result(trajectory, seconds / num_episodes)
     return results
 
 
@@ -123,8 +121,7 @@ def _timed(fn, arg, repeats):
     return out, statistics.median(times)
 
 
-def _result(trajectory: Trajectory, axis: int, seconds: float) -> EvalResult:
-    values = metrics_lib.episode_metrics(trajectory, axis=axis, computation_time=seconds)
-    values["terminated"] = jnp.any(trajectory.terminated, axis=-1)
+def _result(trajectory: Trajectory, seconds: float) -> EvalResult:
+    values = metrics_lib.episode_metrics(trajectory, computation_time=seconds)
     values = {k: np.asarray(v) for k, v in values.items()}
     return EvalResult(trajectory, values, summarize(values))

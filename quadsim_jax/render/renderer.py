@@ -15,6 +15,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
+from quadsim_jax import dynamics
 from quadsim_jax.render._glyphs import GlyphAtlas
 
 ROTOR_DIRECTIONS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -31,22 +32,13 @@ _GHOST_MIX = 0.78
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
-    """(3, 3) body-to-earth rotation of the paper's section II.A (ZYX Euler angles), in NumPy."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ]
-    )
+    """(3, 3) float64 body-to-earth rotation of the paper's section II.A (`quadsim_jax.dynamics`)."""
+    return np.asarray(dynamics.rotation_matrix(float(phi), float(theta), float(psi)), np.float64)
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Wraps angles to [-pi, pi)."""
-    return np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
+    """Angles wrapped to [-pi, pi) (`quadsim_jax.dynamics.wrap_angle`)."""
+    return np.asarray(dynamics.wrap_angle(np.asarray(angle)), np.float64)
 
 
 def camera_basis(azimuth: float, elevation: float) -> np.ndarray:

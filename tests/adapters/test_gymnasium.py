@@ -86,21 +86,20 @@ def test_info_rotor_speeds_realise_the_torque_with_the_paper_mixing():
 
 
 def test_observation_bounds_are_finite_float32_and_hold_under_full_torque():
-    env = QuadSimGymEnv(nonlinear=True, terminate_on_soft_limit=False)
+    env = QuadSimGymEnv(nonlinear=True, soft_rate_limit=30.0)
     space = env.observation_space
     assert space.dtype == np.float32 and np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
     np.testing.assert_allclose(space.high[[0, 2, 4]], np.pi, rtol=1e-7)
     obs, _ = env.reset(seed=0)
     peak = np.abs(obs)
-    for _ in range(env.env.config.episode_steps):
+    terminated = False
+    while not terminated:
         obs, _, terminated, truncated, _ = env.step(np.ones(3, np.float32))
         peak = np.maximum(peak, np.abs(obs))
-        assert space.contains(obs)
-    assert truncated and not terminated
-    rates = peak[[1, 3, 5]]
-    inertia = np.asarray(env.env.params.inertia)
-    u_limit = np.asarray(env.env.params.u_limit)
-    assert rates[0] > 0.5 * u_limit[0] / inertia[0] * 5.0  # the test really drives the rates up
+        assert space.contains(obs) and not truncated
+    assert peak[1] > 25.0  # the test really drives the rates up to the soft limit
+    unbounded = QuadSimGymEnv(terminate_on_soft_limit=False).observation_space
+    assert np.all(np.isinf(unbounded.high[[1, 3, 5]])) and np.all(np.isfinite(unbounded.high[[0, 2, 4]]))
 
 
 def test_vector_env_matches_gymnasium_sync_vector_env_next_step_autoreset():

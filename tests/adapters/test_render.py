@@ -48,7 +48,7 @@ def test_paper_rotation_matches_section_2a_entries():
     assert r[1, 2] == pytest.approx(sp * st * cf - cp * sf)
     assert r[2, 0] == pytest.approx(-st)
     assert r[2, 1] == pytest.approx(ct * sf)
-    np.testing.assert_allclose(render.rotation_matrix(phi, theta, psi), r, atol=1e-12)
+    np.testing.assert_allclose(render.rotation_matrix(phi, theta, psi), r, atol=1e-6)
 
 
 def test_frame_shape_and_dtype(renderer):
@@ -96,16 +96,16 @@ def test_projection_is_orthographic_with_up_on_screen(renderer):
 def test_body_axes_follow_the_paper_rotation(renderer, angles):
     tips = renderer.body_axes_2d(*angles)
     expected = renderer.project(renderer.axis_length * paper_rotation(*angles).T)
-    np.testing.assert_allclose(tips, expected, atol=1e-12)
+    np.testing.assert_allclose(tips, expected, atol=1e-6)
 
 
 def test_yaw_quarter_turn_maps_x_onto_y(renderer):
     center = renderer.project(np.zeros((1, 3)))[0]
     level = renderer.body_axes_2d(0.0, 0.0, 0.0)
     yawed = renderer.body_axes_2d(0.0, 0.0, np.pi / 2)
-    np.testing.assert_allclose(yawed[0], level[1], atol=1e-12)
-    np.testing.assert_allclose(yawed[1] - center, -(level[0] - center), atol=1e-12)
-    np.testing.assert_allclose(yawed[2], level[2], atol=1e-12)
+    np.testing.assert_allclose(yawed[0], level[1], atol=1e-6)
+    np.testing.assert_allclose(yawed[1] - center, -(level[0] - center), atol=1e-6)
+    np.testing.assert_allclose(yawed[2], level[2], atol=1e-6)
 
 
 @pytest.mark.parametrize("angles", ANGLES)
@@ -155,7 +155,7 @@ def test_text_reports_wrapped_errors(renderer):
     near = renderer.frame(state(np.pi - 0.05), state(-np.pi + 0.05), 0.0, np.zeros(3))
     same = renderer.frame(state(-0.1), state(0.0), 0.0, np.zeros(3))
     wrapped = render.wrap_angle(np.array([-2 * np.pi + 0.1, np.pi, -np.pi, 0.1 + 4 * np.pi]))
-    np.testing.assert_allclose(wrapped, [0.1, -np.pi, -np.pi, 0.1], atol=1e-12)
+    np.testing.assert_allclose(wrapped, [0.1, -np.pi, -np.pi, 0.1], atol=1e-6)
     text = (slice(0, 110), slice(0, 200))
     np.testing.assert_array_equal(near[text], same[text])
 

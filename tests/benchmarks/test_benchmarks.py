@@ -20,10 +20,10 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     assert (tmp_path / "throughput.png").stat().st_size > 0
     rows = results["throughput"]["rows"]
     assert {r["variant"] for r in rows} == {
-        "nonlinear_deterministic",
-        "nonlinear_stochastic",
-        "linear_deterministic",
-        "linear_stochastic",
+        "nonlinear-deterministic",
+        "nonlinear-stochastic",
+        "linear-deterministic",
+        "linear-stochastic",
     }
     assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
     assert results["paper_baseline"]["vectorized"] and not results["paper_baseline_lean"]["vectorized"]

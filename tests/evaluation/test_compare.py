@@ -86,5 +86,5 @@ def test_summarize_matches_student_t_interval():
 
 
 def test_bad_variant_raises():
-    with pytest.raises(ValueError, match="variants"):
+    with pytest.raises(ValueError, match="variant must be one of"):
         evaluation.paper_envs(("linear",))

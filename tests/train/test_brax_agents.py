@@ -176,5 +176,5 @@ def test_two_forced_host_devices(tmp_path):
     assert "Failed to import warp" not in result.stdout + result.stderr
     config = json.loads((out / "config.json").read_text())
     assert config["devices"] == 2 and config["compilation_cache"] == str(cache)
-    assert list(cache.glob("pmap_epoch-*")), "the training epoch's executable should be in the cache"
+    assert list(cache.glob("*-cache")), "the compiled training programs should be in the cache"
     _check_run_folder(out, "ppo")

@@ -1,0 +1,69 @@
+"""The record of a training run: `training_log.csv` (one row per progress report and seed) and TensorBoard events."""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+BASE_COLUMNS = ("seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
+
+
+def eval_summary(rewards: Any) -> tuple[float, float, int]:
+    """Mean, Student-t 95 % CI half-width and count of one evaluation's episode rewards."""
+    sample = np.asarray(rewards, np.float64).reshape(-1)
+    n = sample.size
+    half = float(stats.t.ppf(0.975, n - 1) * sample.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    return float(sample.mean()), half, n
+
+
+class RunLog:
+    """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files."""
+
+    def __init__(self, out: pathlib.Path):
+        from tensorboardX import SummaryWriter
+
+        self.path = out / "training_log.csv"
+        self.rows: list[dict[str, Any]] = []
+        self._board = out / "tensorboard"
+        self._writers: dict[int, SummaryWriter] = {}
+        self._writer_type = SummaryWriter
+
+    def add(self, seed: int, entry: dict[str, Any]) -> None:
+        """Records one seed's progress entry (env_steps, wall_s, sps, eval_rewards, training/* metrics)."""
+        mean, half, n = eval_summary(entry["eval_rewards"])
+        row = {
+            "seed": seed,
+            "env_steps": int(entry["env_steps"]),
+            "wall_s": float(entry["wall_s"]),
+            "sps": float(entry["sps"]),
+            "eval_mean": mean,
+            "eval_ci95": half,
+            "eval_episodes": n,
+        }
+        row.update({k: float(v) for k, v in entry.items() if k.startswith("training/") and np.size(v) == 1})
+        self.rows.append(row)
+        writer = self._writers.get(seed)
+        if writer is None:
+            writer = self._writers[seed] = self._writer_type(str(self._board / f"seed{seed}"))
+        for name, value in row.items():
+            if name not in ("seed", "env_steps") and math.isfinite(value):
+                writer.add_scalar(name.replace("training/", "train/"), value, row["env_steps"])
+        writer.flush()
+        self._write_csv()
+
+    def _write_csv(self) -> None:
+        extra = sorted({k for row in self.rows for k in row} - set(BASE_COLUMNS))
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=[*BASE_COLUMNS, *extra], restval="")
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+    def close(self) -> None:
+        """Closes the event files."""
+        for writer in self._writers.values():
+            writer.close()
