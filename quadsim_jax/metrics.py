@@ -39,6 +39,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from quadsim_jax import dynamics
+
 RISE_LOW = 0.1
 RISE_HIGH = 0.9
 SETTLING_BAND = 0.02
@@ -83,7 +85,7 @@ def step_metrics(
 def _single(t, y, reference, angle, window):
     if angle:
         y = jnp.unwrap(y)
-        step = _wrap(reference - y[0])
+        step = dynamics.wrap_angle(reference - y[0])
     else:
         step = reference - y[0]
     target = y[0] + step
@@ -97,7 +99,7 @@ def _single(t, y, reference, angle, window):
     rose = reached10 & reached90 & ~zero
     rise_time = jnp.where(rose, t90 - t10, duration)
 
-    error = _wrap(target - y) if angle else target - y
+    error = dynamics.wrap_angle(target - y) if angle else target - y
     distance = jnp.abs(error) / jnp.where(zero, 1.0, jnp.abs(step))
     outside = distance > SETTLING_BAND
     n = s.shape[0]
@@ -147,10 +149,6 @@ def _interpolate_band_entry(t, distance, last_out):
     denom = d0 - d1
     frac = jnp.clip(jnp.where(denom > 0, (d0 - SETTLING_BAND) / jnp.where(denom > 0, denom, 1.0), 1.0), 0.0, 1.0)
     return t[last_out] + frac * (t[nxt] - t[last_out])
-
-
-def _wrap(angle):
-    return jnp.mod(angle + jnp.pi, 2.0 * jnp.pi) - jnp.pi
 
 
 def episode_metrics(trajectory, computation_time: float | jax.Array = jnp.nan) -> dict[str, jax.Array]:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+import shutil
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -17,49 +18,61 @@ from quadsim_jax import (
 )
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint, ppo
-from quadsim_jax.env import make, make_paper_eval
+from quadsim_jax.env import make
 from quadsim_jax.evaluation import figures
 from train import brax_flags
 from train.cli import UsageError, jsonable, run_folder, run_main
+from train.run_log import RunLog, ci95_from_std, eval_summary
 
 # isort: split
+from brax.training import checkpoint as brax_checkpoint
 from brax.training import networks as brax_networks
 
 
 class Progress:
     """Prints one line per evaluation: env steps of the planned total, steps/s, eval reward, elapsed, ETA."""
 
-    def __init__(self, algo: str, seeds: str, total_steps: int, steps_per_unit: int | None = None):
-        self.algo, self.seeds, self.total = algo, seeds, total_steps
+    def __init__(
+        self, algo: str, seeds: list[int], total_steps: int, log: RunLog, eval_episodes: int, steps_per_unit=None
+    ):
+        self.algo, self.seeds, self.total, self.log = algo, seeds, total_steps, log
+        self.eval_episodes = eval_episodes
+        self.label = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
         self.steps_per_unit = steps_per_unit
         self.start = time.perf_counter()
         self.first: float | None = None
         self.history: list[dict[str, Any]] = []
 
     def entry(self, entry: dict[str, Any]) -> None:
-        """Records and prints one history entry of `quadsim_jax.agents.ppo.train`."""
+        """Records and prints one history entry of `quadsim_jax.agents.ppo.train` (values per seed)."""
         self.history.append(entry)
+        for i, seed in enumerate(self.seeds):
+            self.log.add(seed, _seed_entry(entry, i))
         self._print(entry["env_steps"], float(np.mean(entry["eval_rewards"])), entry["sps"])
 
     def brax(self, step: int, metrics: dict[str, Any]) -> None:
-        """brax `progress_fn`: records and prints one line."""
+        """brax `progress_fn`: records and prints one line (one seed)."""
         steps = step * self.steps_per_unit if self.steps_per_unit else step
-        rewards = np.reshape(np.asarray(metrics.get("eval/episode_reward", math.nan), np.float64), (1, -1))
+        mean = float(metrics.get("eval/episode_reward", math.nan))
+        std = float(metrics.get("eval/episode_reward_std", math.nan))
         sps = float(metrics.get("training/sps", math.nan))
         training = {k: float(v) for k, v in metrics.items() if k.startswith("training/") and np.size(v) == 1}
         entry = {
             "env_steps": steps,
             "wall_s": time.perf_counter() - self.start,
-            "eval_rewards": rewards.tolist(),
             "sps": sps,
+            "eval_mean": mean,
+            "eval_ci95": ci95_from_std(std, self.eval_episodes),
+            "eval_episodes": self.eval_episodes,
             **training,
         }
         self.history.append(entry)
-        self._print(steps, float(np.mean(rewards)), sps)
+        self.log.add(self.seeds[0], entry)
+        self._print(steps, mean, sps)
 
     def _print(self, steps: int, reward: float, sps: float) -> None:
         now = time.perf_counter() - self.start
-        tag = f"  [{self.algo} seed {self.seeds}]"
+        tag = f"  [{self.algo} seed {self.label}]"
         if self.first is None:
             self.first = now
             print(
@@ -82,34 +95,40 @@ def factory_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     return {**kwargs, "activation": brax_networks.ACTIVATION[kwargs["activation"]]}
 
 
-def train_ppo(config: dict[str, Any], env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv, seeds: list[int]):
-    """Every seed in one program (`quadsim_jax.agents.ppo.train`); returns [(params, history, wall s)]."""
+class SeedRun(NamedTuple):
+    """One seed's training: final and best-validated params, the progress history and the wall time."""
+
+    final: tuple
+    best: tuple | None  # None where the trainer cannot hand back intermediate params (APG)
+    best_step: int | None
+    history: list[dict[str, Any]]
+    wall_s: float
+
+
+def train_ppo(config: dict[str, Any], env, validation, seeds: list[int], log: RunLog) -> list[SeedRun]:
+    """Every seed in one program (`quadsim_jax.agents.ppo.train`)."""
     hyper = config["hyperparameters"]
     ppo_config = brax_flags.ppo_config(hyper)
-    progress = Progress("ppo", _seed_label(seeds), ppo_config.total_steps)
-    initial = None
-    if config["resume"] is not None:
-        initial = checkpoint.load(config["resume"])[2]
+    progress = Progress("ppo", seeds, ppo_config.total_steps, log, hyper["num_eval_envs"])
+    initial = checkpoint.load(config["resume"])[2] if config["resume"] is not None else None
     start = time.perf_counter()
-    result = ppo.train(env, eval_env, ppo_config, factory_kwargs("ppo", hyper), seeds, progress.entry, initial)
+    result = ppo.train(env, validation, ppo_config, factory_kwargs("ppo", hyper), seeds, progress.entry, initial)
     wall = time.perf_counter() - start
-    runs = []
-    for i, params in enumerate(result.params):
-        history = [_seed_entry(entry, i) for entry in result.history]
-        runs.append((params, history, wall))
-    return runs
+    return [
+        SeedRun(final, best, step, [_seed_entry(entry, i) for entry in result.history], wall)
+        for i, (final, best, step) in enumerate(zip(result.params, result.best_params, result.best_steps))
+    ]
 
 
 def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
-    out = {}
-    for k, v in entry.items():
-        out[k] = v[i] if isinstance(v, list) else v
-    out["eval_reward"] = float(np.mean(out["eval_rewards"]))
+    """Seed `i`'s view of a multi-seed history entry, with its evaluation summarised."""
+    out = {k: v[i] if isinstance(v, list) else v for k, v in entry.items()}
+    out["eval_mean"], out["eval_ci95"], out["eval_episodes"] = eval_summary(out.pop("eval_rewards"))
     return out
 
 
-def train_brax(algo: str, config: dict[str, Any], seed: int, env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv):
-    """One seed with brax's own SAC or APG trainer; returns (params, history, wall s)."""
+def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, log: RunLog, out: pathlib.Path):
+    """One seed with brax's own SAC or APG trainer; SAC's best params come from brax's per-eval checkpoints."""
     import importlib
 
     hyper = config["hyperparameters"]
@@ -119,14 +138,17 @@ def train_brax(algo: str, config: dict[str, Any], seed: int, env: BraxQuadSimEnv
     if algo == "apg":  # brax's APG reports progress per epoch of updates
         updates_per_epoch = round(kwargs["policy_updates"] / max(hyper["num_evals"] - 1, 1))
         steps_per_unit = updates_per_epoch * hyper["num_envs"] * hyper["horizon_length"]
-    progress = Progress(algo, str(seed), hyper["num_timesteps"], steps_per_unit)
+    progress = Progress(algo, [seed], hyper["num_timesteps"], log, hyper["num_eval_envs"], steps_per_unit)
     extra: dict[str, Any] = {}
     if config["resume"] is not None:
         extra["restore_checkpoint_path"] = str(checkpoint.resolve(config["resume"]))
+    steps_dir = out / "checkpoint" / f"seed{seed}" / "brax-steps"
+    if algo == "sac":
+        extra["checkpoint_logdir"] = str(steps_dir)
     start = time.perf_counter()
     _, params, _ = module.train(
         environment=env,
-        eval_env=eval_env,
+        eval_env=validation,
         wrap_env_fn=wrap_for_training,
         network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
         progress_fn=progress.brax,
@@ -134,8 +156,16 @@ def train_brax(algo: str, config: dict[str, Any], seed: int, env: BraxQuadSimEnv
         **kwargs,
         **extra,
     )
-    history = [{**h, "eval_reward": float(np.mean(h["eval_rewards"]))} for h in progress.history]
-    return params, history, time.perf_counter() - start
+    wall = time.perf_counter() - start
+    best = best_step = None
+    if algo == "sac":
+        saved = {int(p.name): p for p in steps_dir.glob("[0-9]" * 12)}
+        scored = [(h["eval_mean"], h["env_steps"]) for h in progress.history if h["env_steps"] in saved]
+        if scored:
+            best_step = max(scored)[1]
+            best = tuple(brax_checkpoint.load(saved[best_step]))
+        shutil.rmtree(steps_dir, ignore_errors=True)
+    return SeedRun(params, best, best_step, progress.history, wall)
 
 
 SAC_TRAINER_FLAGS = (
@@ -164,84 +194,108 @@ def brax_trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -
     return {**common, "policy_updates": policy_updates, **{name: hyper[name] for name in APG_TRAINER_FLAGS}}
 
 
-def _seed_label(seeds: list[int]) -> str:
-    return str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
+def validation_env(env_settings: dict[str, Any]) -> BraxQuadSimEnv:
+    """The validation battery's env: the training settings, random references and attitudes, termination on."""
+    settings = {**env_settings, "reference_mode": "random", "random_initial_attitude": True}
+    return BraxQuadSimEnv(make(**{**settings, "terminate_on_soft_limit": True}))
 
 
 def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any]:
-    """Trains every seed, saves checkpoints, runs the paper's test and writes the results folder."""
+    """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder."""
     hyper = config["hyperparameters"]
     env = BraxQuadSimEnv(make(**config["env"]))
+    validation = validation_env(config["env"])
     core = env.core.config
-    eval_env = BraxQuadSimEnv(make_paper_eval(t_end=core.t_start + core.t_end))
     seeds = [config["seed"] + i for i in range(config["seeds"])]
+    episodes = hyper["num_eval_envs"]
     print(
         f"{algo.upper()} on QuadSim: {hyper['num_timesteps']:,d} env steps x {len(seeds)} seed(s), "
         f"{config['devices']} device(s), results in {out}",
         flush=True,
     )
     print(
-        f"eval reward: total reward of the policy on the paper's test over its first "
-        f"{core.t_end - core.t_start:g} s (the training episode length)",
+        f"eval reward: mean total reward over a validation battery of {episodes} episodes "
+        f"({core.t_end - core.t_start:g} s, random references and initial attitudes; the paper's test runs after "
+        "training)",
         flush=True,
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
+    log = RunLog(out)
     if algo == "ppo":
-        runs = train_ppo(config, env, eval_env, seeds)
+        runs = train_ppo(config, env, validation, seeds, log)
     else:
-        runs = [train_brax(algo, config, seed, env, eval_env) for seed in seeds]
-    kwargs = brax_flags.network_kwargs(algo, hyper)
-    policies, histories, walls, ckpts = [], [], [], []
-    for seed, (params, history, wall) in zip(seeds, runs):
-        folder = checkpoint.save(
-            out / "checkpoint" / f"seed{seed}",
-            int(history[-1]["env_steps"]),
-            params,
-            algo,
-            {**kwargs, "activation": brax_networks.ACTIVATION[kwargs["activation"]]},
-            hyper["normalize_observations"],
-            env.observation_size,
-            env.action_size,
-        )
-        policies.append(checkpoint.load_policy(folder))
-        histories.append(history)
-        walls.append(wall)
-        ckpts.append(str(folder))
-        print(f"  [{algo} seed {seed}] trained in {wall:.1f} s (compilation included); checkpoint {folder}", flush=True)
-    results = evaluate_seeds(algo, policies, seeds, config, out)
-    summary = {
-        "train_wall_s": walls,
-        "checkpoints": ckpts,
-        "progress": histories,
-        "paper_test": _summaries(results["paper"]),
+        runs = [train_brax(algo, config, seed, env, validation, log, out) for seed in seeds]
+    log.close()
+    kwargs = factory_kwargs(algo, hyper)
+    policies: dict[str, list] = {"final": [], "best": []}
+    folders: dict[str, list[str]] = {"final": [], "best": []}
+    for seed, run in zip(seeds, runs):
+        for kind, params, step in (
+            ("final", run.final, run.history[-1]["env_steps"]),
+            ("best", run.best, run.best_step),
+        ):
+            if params is None:
+                continue
+            folder = checkpoint.save(
+                out / "checkpoint" / f"seed{seed}" / kind,
+                int(step),
+                params,
+                algo,
+                kwargs,
+                hyper["normalize_observations"],
+                env.observation_size,
+                env.action_size,
+            )
+            policies[kind].append(checkpoint.load_policy(folder))
+            folders[kind].append(str(folder))
+        print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {folders['final'][-1]}")
+    results = {
+        kind: evaluate_seeds(algo, kind, policies[kind], seeds, config, out) for kind in policies if policies[kind]
     }
-    if "robust" in results:
-        summary["robust_test"] = _summaries(results["robust"])
+    summary = {
+        "train_wall_s": [run.wall_s for run in runs],
+        "checkpoints": folders["final"],
+        "best_checkpoints": folders["best"],
+        "best_steps": [run.best_step for run in runs],
+        "progress": [run.history for run in runs],
+        "paper_test": _summaries(results["final"]["paper"]),
+    }
+    if "best" in results:
+        summary["paper_test_best"] = _summaries(results["best"]["paper"])
+    if "robust" in results["final"]:
+        summary["robust_test"] = _summaries(results["final"]["robust"])
     (out / "metrics.json").write_text(json.dumps(jsonable(summary), indent=2))
-    labels = [f"seed {seed}" for seed in seeds]
-    fig = evaluation.training_curve_figure(histories, labels, f"{algo.upper()} training curve")
-    figures.save(fig, out / "training_curve.png")
+    write_figures(algo, seeds, runs, results["final"]["paper"], results["final"]["per_seed"], episodes, out)
     return summary
 
 
-def evaluate_seeds(algo: str, policies: list, seeds: list[int], config: dict[str, Any], out: pathlib.Path):
-    """The paper's test (and the robust test if asked) for every seed; tables, plot and printed table."""
-    print(
-        f"evaluating {len(policies)} policy(ies) on the paper's test, {len(evaluation.ALL_VARIANTS)} variants...",
-        flush=True,
-    )
+def write_figures(algo, seeds, runs, paper, per_seed, episodes: int, out: pathlib.Path) -> None:
+    """The training curve, the three-axis step response, Figure 2 and the attitude animation of the run."""
+    labels = [f"seed {seed}" for seed in seeds]
+    ylabel = f"validation reward ({episodes} episodes, mean ± 95 % CI)"
+    curve = evaluation.training_curve_figure([run.history for run in runs], labels, f"{algo.upper()} training", ylabel)
+    figures.save(curve, out / "training_curve.png")
+    variant = "nonlinear-deterministic"
+    title = f"{algo.upper()} (final), the paper's step test, {variant}"
+    responses = {f"{algo.upper()} seed {seed}": r[variant].trajectory for seed, r in zip(seeds, per_seed)}
+    figures.save(evaluation.step_response_figure(responses, title), out / "step_response.png")
+    per_variant = {f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)}
+    evaluation.plot_responses(per_variant, str(out / "figure2.png"))
+    evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif")
+
+
+def evaluate_seeds(algo: str, kind: str, policies: list, seeds: list[int], config: dict[str, Any], out: pathlib.Path):
+    """The paper's test (and the robust test if asked) for every seed's `kind` policy; tables and printout."""
+    print(f"evaluating the {kind} policy of {len(policies)} seed(s) on the paper's test, 4 variants...", flush=True)
     per_seed = [evaluation.evaluate(policy) for policy in policies]
     paper = {variant: _combine([r[variant] for r in per_seed]) for variant in per_seed[0]}
-    label = algo.upper() if len(policies) == 1 else f"{algo.upper()} ({len(policies)} seeds)"
-    md_path, _ = evaluation.write_tables({label: paper}, str(out), stem="metrics")
-    evaluation.plot_responses(
-        {f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)},
-        str(out / "step_response.png"),
-    )
-    print("\nThe paper's test (x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s); metrics on phi, theta, psi:\n")
-    print(pathlib.Path(md_path).read_text())
-    results = {"paper": paper}
-    if config["eval_episodes"]:
+    label = f"{algo.upper()} {kind}" + (f" ({len(policies)} seeds)" if len(policies) > 1 else "")
+    stem = "metrics" if kind == "final" else f"metrics_{kind}"
+    md_path, _ = evaluation.write_tables({label: paper}, str(out), stem=stem)
+    if kind == "final":
+        print(pathlib.Path(md_path).read_text())
+    results = {"paper": paper, "per_seed": per_seed}
+    if config["eval_episodes"] and kind == "final":
         robust = [evaluation.evaluate_robust(p, num_episodes=config["eval_episodes"]) for p in policies]
         results["robust"] = {variant: _combine([r[variant] for r in robust]) for variant in robust[0]}
         evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")

@@ -32,7 +32,7 @@ PPO_HELP = {
     "reward_scaling": "factor on the reward seen by the learner",
     "normalize_observations": "running mean/std observation normaliser (saved with the policy)",
     "num_evals": "evaluations (progress lines) over the run, the first before training",
-    "num_eval_envs": "episodes of the paper's test per evaluation during training",
+    "num_eval_envs": "episodes of the validation battery per evaluation during training",
     "unroll_length": "steps per env per rollout before an update",
     "batch_size": "sequences per minibatch",
     "num_minibatches": "minibatches per update epoch",
@@ -64,7 +64,7 @@ BRAX_COMMON: dict[str, tuple[Any, str]] = {
     "learning_rate": (1e-3, "Adam learning rate"),
     "normalize_observations": (True, "running mean/std observation normaliser (saved with the policy)"),
     "num_evals": (6, "evaluations (progress lines) over the run, the first before training"),
-    "num_eval_envs": (1, "episodes of the paper's test per evaluation during training"),
+    "num_eval_envs": (32, "episodes of the validation battery per evaluation during training"),
     "max_devices_per_host": (0, "use at most this many local devices (0: all)"),
 }
 BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {

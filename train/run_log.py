@@ -21,6 +21,13 @@ def eval_summary(rewards: Any) -> tuple[float, float, int]:
     return float(sample.mean()), half, n
 
 
+def ci95_from_std(std: float, n: int) -> float:
+    """Student-t 95 % CI half-width of a mean from a sample's (population) standard deviation and size."""
+    if n < 2 or not math.isfinite(std):
+        return math.nan
+    return float(stats.t.ppf(0.975, n - 1) * std * math.sqrt(n / (n - 1)) / math.sqrt(n))
+
+
 class RunLog:
     """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files."""
 
@@ -34,8 +41,8 @@ class RunLog:
         self._writer_type = SummaryWriter
 
     def add(self, seed: int, entry: dict[str, Any]) -> None:
-        """Records one seed's progress entry (env_steps, wall_s, sps, eval_rewards, training/* metrics)."""
-        mean, half, n = eval_summary(entry["eval_rewards"])
+        """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*)."""
+        mean, half, n = entry["eval_mean"], entry["eval_ci95"], entry["eval_episodes"]
         row = {
             "seed": seed,
             "env_steps": int(entry["env_steps"]),

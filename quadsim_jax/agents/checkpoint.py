@@ -68,19 +68,23 @@ def save(
 def resolve(path: str | pathlib.Path) -> pathlib.Path:
     """The checkpoint folder at `path`: itself, the latest step under it, or the one run inside a run folder.
 
+    A training run keeps `checkpoint/seed<S>/final` and `.../best`; a run or seed folder resolves to `final`.
     A run folder of several seeds holds several runs: name one (`<run>/checkpoint/seed0`).
     """
     path = pathlib.Path(path).absolute()
     if (path / CONFIG_FILE).is_file():
         return path
     found = sorted(p.parent for p in path.rglob(CONFIG_FILE)) if path.is_dir() else []
-    runs = sorted({folder.parent for folder in found})
     if not found:
         raise ValueError(f"path must be a checkpoint folder (holding {CONFIG_FILE}) or contain one; got {path}")
+    runs = sorted({folder.parent for folder in found})
+    finals = [run for run in runs if run.name == "final"]
+    if len(runs) > 1 and len(finals) == 1 and all(run.parent == finals[0].parent for run in runs):
+        runs = finals
     if len(runs) > 1:
         names = ", ".join(str(run.relative_to(path)) for run in runs)
         raise ValueError(f"path holds {len(runs)} checkpoints ({names}); name one of them; got {path}")
-    return found[-1]
+    return max(folder for folder in found if folder.parent == runs[0])
 
 
 def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:

@@ -1,6 +1,8 @@
 """Training through the CLI: PPO learns, every command runs end to end, and two host devices work."""
 
+import csv
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -10,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from PIL import Image
 
 from quadsim_jax import make_paper_eval, make_params, rollout, stateless
 from quadsim_jax.agents import checkpoint
@@ -67,7 +70,8 @@ def test_short_ppo_run_learns(tmp_path):
 
 
 def _check_run_folder(out: pathlib.Path, algo: str) -> None:
-    for name in ("config.json", "metrics.json", "metrics.md", "metrics.csv", "training_curve.png", "step_response.png"):
+    names = ("config.json", "metrics.json", "metrics.md", "metrics.csv", "training_log.csv", "training_curve.png")
+    for name in (*names, "step_response.png", "figure2.png", "attitude.gif"):
         assert (out / name).is_file(), name
     config = json.loads((out / "config.json").read_text())
     assert config["algo"] == algo and config["hyperparameters"]["num_envs"] == 32
@@ -84,6 +88,34 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
     terminated = np.asarray(trajectory.terminated)
     end = int(np.argmax(terminated)) + 1 if terminated.any() else rewards.size
     assert _paper_reward(out) == pytest.approx(float(np.sum(rewards[:end])), rel=1e-4)
+    # One log row per progress report, the validation battery's size and CI in every row.
+    with open(out / "training_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(metrics["progress"][0]) == config["hyperparameters"]["num_evals"]
+    assert all(int(r["eval_episodes"]) == config["hyperparameters"]["num_eval_envs"] for r in rows)
+    assert all(math.isfinite(float(r["eval_ci95"])) for r in rows)
+    assert any(k.startswith("training/") for k in rows[0]) or any(k.startswith("training/") for k in rows[-1])
+    events = list((out / "tensorboard").rglob("events.out.tfevents.*"))
+    assert events and _scalar_tags(events[0]) >= {"eval_mean", "eval_ci95"}
+    assert Image.open(out / "attitude.gif").n_frames >= 10
+    if algo in ("ppo", "sac"):
+        assert metrics["best_checkpoints"] and "paper_test_best" in metrics
+        assert checkpoint.resolve(out).parent.name == "final"  # a run folder resolves to its final checkpoint
+
+
+def _scalar_tags(path: pathlib.Path) -> set[str]:
+    """The scalar tags of a TensorBoard event file, read back with tensorboardX's own reader."""
+    from tensorboardX.event_file_writer import EventFileWriter  # noqa: F401  (the package is importable)
+    from tensorboardX.proto import event_pb2
+
+    tags, data = set(), path.read_bytes()
+    offset = 0
+    while offset < len(data):
+        length = int.from_bytes(data[offset : offset + 8], "little")
+        event = event_pb2.Event.FromString(data[offset + 12 : offset + 12 + length])
+        tags |= {value.tag for value in event.summary.value}
+        offset += 12 + length + 4
+    return tags
 
 
 @pytest.mark.slow
