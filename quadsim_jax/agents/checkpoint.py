@@ -14,6 +14,8 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from quadsim_jax import _brax_compat
 from quadsim_jax.rollout import Policy, stateless
@@ -88,14 +90,46 @@ def resolve(path: str | pathlib.Path) -> pathlib.Path:
 
 
 def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:
-    """`(algo, networks, params)` of the checkpoint at `path` (see `resolve`)."""
+    """`(algo, networks, params)` of the checkpoint at `path` (see `resolve`).
+
+    Raises ValueError naming the file for an unreadable config or parameter file, and for a config whose
+    observation size disagrees with the stored normaliser or network.
+    """
     path = resolve(path)
-    config = _brax_checkpoint.load_config(path / CONFIG_FILE)
-    algo = config.algo
+    try:
+        config = _brax_checkpoint.load_config(path / CONFIG_FILE)
+        algo = config.algo
+    except (ValueError, UnicodeDecodeError, KeyError, AttributeError, TypeError) as error:
+        raise ValueError(f"{path / CONFIG_FILE} is not a readable network config: {error}") from None
     _check_algo(algo)
     networks = _brax_checkpoint.get_network(config, network_factory(algo))
-    params = tuple(_brax_checkpoint.load(path))
+    try:
+        params = tuple(_brax_checkpoint.load(path))
+    except Exception as error:  # noqa: BLE001 - orbax raises many types for a damaged folder
+        raise ValueError(f"{path} holds no readable parameters (orbax: {type(error).__name__}: {error})") from None
+    _check_sizes(path, config, params, networks)
     return algo, networks, params
+
+
+def _check_sizes(path: pathlib.Path, config: Any, params: tuple, networks: Any) -> None:
+    """Refuses a config whose observation size disagrees with the stored arrays."""
+    size = int(
+        config.observation_size
+        if not isinstance(config.observation_size, (tuple, list))
+        else config.observation_size[-1]
+    )
+    stored = jax.tree.leaves(params[0])
+    mean = getattr(params[0], "mean", None)
+    if mean is not None and stored and np.shape(mean)[-1:] != (size,):
+        raise ValueError(
+            f"{path / CONFIG_FILE} says observation_size {size}, but the stored normaliser has {np.shape(mean)[-1]}"
+        )
+    try:
+        jax.eval_shape(lambda p: networks.policy_network.apply(params[0], p, jnp.zeros((1, size))), params[1])
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{path / CONFIG_FILE} says observation_size {size}, which the stored policy cannot take: {error}"
+        ) from None
 
 
 def load_config(path: str | pathlib.Path) -> dict[str, Any]:

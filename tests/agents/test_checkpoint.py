@@ -87,3 +87,29 @@ def test_bad_paths_and_algorithms_raise(tmp_path):
         checkpoint.load_policy(tmp_path / "missing")
     with pytest.raises(ValueError, match="algo"):
         checkpoint.network_factory("ddpg")
+
+
+def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
+    _, params = _params("ppo", jax.random.PRNGKey(5))
+    folder = checkpoint.save(tmp_path / "run", 7, params, "ppo", NETWORKS["ppo"], True, 6, 3)
+    config_file = folder / checkpoint.CONFIG_FILE
+    good = config_file.read_text()
+    config_file.write_text("{ not json")
+    with pytest.raises(ValueError, match=str(config_file)):
+        checkpoint.load(folder)
+    config_file.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ValueError, match=str(config_file)):
+        checkpoint.load(folder)
+    import json
+
+    claimed = json.loads(good)
+    claimed["observation_size"] = 7
+    config_file.write_text(json.dumps(claimed))
+    with pytest.raises(ValueError, match="observation_size 7"):
+        checkpoint.load(folder)
+    config_file.write_text(good)
+    for item in folder.iterdir():
+        if item.name != checkpoint.CONFIG_FILE and item.is_file():
+            item.write_bytes(b"\x00broken")
+    with pytest.raises(ValueError, match="no readable parameters"):
+        checkpoint.load(folder)

@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the core env (issue 12): random valid configurations, extreme allowed parameters and
+"""Property-based fuzzing of the core env: random valid configurations, extreme allowed parameters and
 special-valued actions against the env's documented invariants; random invalid configurations against the
 field-naming errors.
 

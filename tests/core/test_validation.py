@@ -1,4 +1,4 @@
-"""Hostile input (issue 12): configuration validation, float32/float64 boundaries, angle wrapping, action shapes
+"""Hostile input: configuration validation, float32/float64 boundaries, angle wrapping, action shapes
 and non-finite steps.
 
 The expectations are the documented contract (README configuration tables, QuadSimEnv docstring): a bad value
@@ -262,7 +262,7 @@ def test_wrap_angle_lands_in_range_for_every_finite_input(x64):
 
 def test_wrap_angle_keeps_the_floor_formula_bits_for_ordinary_angles():
     """Training figures depend on wrap_angle: for |a| < 100 it must give the floor formula's result bit for
-    bit wherever that result is inside [-pi, pi) (restated here as before issue 12)."""
+    bit wherever that result is inside [-pi, pi)."""
     angles = jnp.asarray(
         np.concatenate([np.linspace(-100, 100, 400_001), np.random.default_rng(1).uniform(-4, 4, 100_000)]), jnp.float32
     )
