@@ -300,14 +300,8 @@ def check_compatible(config: EnvConfig, params: EnvParams) -> None:
 
 def _check_weakest_motors(params: EnvParams, r: float) -> None:
     weakest = params.replace(thrust_coeff=params.thrust_coeff * (1 - r), drag_coeff=params.drag_coeff * (1 - r))
-    w_hover = float(weakest.w_hover)
-    require(
-        bool(weakest.w_max > weakest.w_hover),
-        "motor_randomization",
-        f"small enough that w_max={float(params.w_max):g} rad/s stays above the hover speed "
-        f"sqrt(m g / 4 b (1 - r)) = {w_hover:.6g} rad/s",
-        r,
-    )
+    subject = f"small enough that w_max={float(params.w_max):g} rad/s stays "
+    _require_above_hover(weakest, "motor_randomization", r, subject, "(1 - r)")
     require(
         _torque_limits_ok(weakest),
         "motor_randomization",
@@ -358,15 +352,15 @@ def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
     return check_values(name, spec, array, value, dtype)
 
 
+def _require_above_hover(params: EnvParams, field: str, value: Any, subject: str = "", scale: str = "", note: str = ""):
+    """Raises ValueError naming `field` unless `params.w_max` exceeds the hover speed."""
+    hover = f"the hover speed sqrt(m g / 4 b{' ' + scale if scale else ''}) = {float(params.w_hover):.6g} rad/s"
+    require(bool(params.w_max > params.w_hover), field, f"{subject}above {hover}{note}", value)
+
+
 def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
-    w_hover = float(params.w_hover)
-    require(
-        bool(params.w_max > params.w_hover),
-        "w_max",
-        f"above the hover speed sqrt(m g / 4 b) = {w_hover:.6g} rad/s (mass={given['mass']!r}, "
-        f"gravity={given['gravity']!r}, thrust_coeff={given['thrust_coeff']!r})",
-        given["w_max"],
-    )
+    inputs = f" (mass={given['mass']!r}, gravity={given['gravity']!r}, thrust_coeff={given['thrust_coeff']!r})"
+    _require_above_hover(params, "w_max", given["w_max"], note=inputs)
     low, high = TORQUE_LIMIT_RANGE
     require(
         _torque_limits_ok(params),

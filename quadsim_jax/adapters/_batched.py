@@ -16,6 +16,7 @@ import collections
 import functools
 from typing import Any
 
+import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -295,6 +296,28 @@ def check_render_mode(render_mode: str | None) -> None:
         raise ValueError(f"render_mode must be None or one of {RENDER_MODES}; got {render_mode!r}")
     if render_mode == "human":
         render.require_display()
+
+
+def render_outputs(
+    render_mode: str | None, renderer: render.AttitudeRenderer | None, out: dict[str, np.ndarray] | None, indices
+) -> list[np.ndarray] | None:
+    """`render()` of an adapter: the frames of the envs at `indices` ("rgb_array"), or None after showing them
+    tiled ("human") or, with a warning, without a render mode."""
+    if render_mode is None:
+        gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+        return None
+    if out is None:
+        raise RuntimeError("call reset() before render()")
+    frames = render_frames(renderer, out, indices)
+    if render_mode == "human":
+        render.show(render.tile(frames))
+        return None
+    return frames
+
+
+def make_renderer(render_mode: str | None) -> render.AttitudeRenderer | None:
+    """The renderer an adapter needs for `render_mode` (None without one)."""
+    return None if render_mode is None else render.AttitudeRenderer()
 
 
 def render_frames(renderer: render.AttitudeRenderer, out: dict[str, np.ndarray], indices) -> list[np.ndarray]:

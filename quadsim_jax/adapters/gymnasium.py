@@ -19,7 +19,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from gymnasium.wrappers import TimeLimit
 
-from quadsim_jax import render
 from quadsim_jax.adapters._batched import (
     INFO_FIELDS,
     RENDER_MODES,
@@ -31,8 +30,9 @@ from quadsim_jax.adapters._batched import (
     draw_seeds,
     ended,
     make_core,
+    make_renderer,
     make_spaces,
-    render_frames,
+    render_outputs,
     seed_words,
     variant_label,
 )
@@ -60,7 +60,7 @@ class QuadSimGymEnv(gymnasium.Env):
         self._core = BatchedCore.of(self.env, STEP_FIELDS + INFO_FIELDS)
         self._words: jax.Array | None = None
         self._out: dict[str, np.ndarray] | None = None
-        self._renderer: render.AttitudeRenderer | None = None
+        self._renderer = make_renderer(render_mode)
         self._true = np.ones(1, bool)
 
     def __repr__(self) -> str:
@@ -68,17 +68,8 @@ class QuadSimGymEnv(gymnasium.Env):
 
     def render(self):
         """The current frame ("rgb_array"), or None after showing it ("human") or without a render mode."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
-            return None
-        if self._out is None:
-            raise RuntimeError("call reset() before render()")
-        self._renderer = self._renderer or render.AttitudeRenderer()
-        frame = render_frames(self._renderer, self._out, [0])[0]
-        if self.render_mode == "human":
-            render.show(frame)
-            return None
-        return frame
+        frames = render_outputs(self.render_mode, self._renderer, self._out, [0])
+        return None if frames is None else frames[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts an episode: fresh from `PRNGKey(seed)` if seeded or first, else the core's next episode."""
@@ -164,24 +155,15 @@ class QuadSimVectorEnv(VectorEnv):
         self._words: jax.Array | None = None
         self._ended = np.zeros(self.num_envs, bool)  # which envs' last step ended an episode
         self._out: dict[str, np.ndarray] | None = None
-        self._renderer: render.AttitudeRenderer | None = None
+        self._renderer = make_renderer(render_mode)
 
     def __repr__(self) -> str:
         return f"QuadSimVectorEnv({variant_label(self.env)}, num_envs={self.num_envs})"
 
     def render(self):
         """One frame per env ("rgb_array"), or None after showing them tiled ("human") or without a mode."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
-            return None
-        if self._out is None:
-            raise RuntimeError("call reset() before render()")
-        self._renderer = self._renderer or render.AttitudeRenderer()
-        frames = render_frames(self._renderer, self._out, range(self.num_envs))
-        if self.render_mode == "human":
-            render.show(render.tile(frames))
-            return None
-        return tuple(frames)
+        frames = render_outputs(self.render_mode, self._renderer, self._out, range(self.num_envs))
+        return None if frames is None else tuple(frames)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env; `reset_mask` in options."""

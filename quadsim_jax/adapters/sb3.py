@@ -29,6 +29,7 @@ from quadsim_jax.adapters._batched import (
     check_render_mode,
     draw_seeds,
     make_core,
+    make_renderer,
     make_spaces,
     render_frames,
     seed_words,
@@ -62,7 +63,7 @@ class QuadSimVecEnv(VecEnv):
         self._core = BatchedCore.of(self.env, STEP_FIELDS)
         self._words: jax.Array | None = None
         self._actions: np.ndarray | None = None
-        self._renderer: render.AttitudeRenderer | None = None
+        self._renderer = make_renderer(render_mode)
         super().__init__(int(num_envs), observation_space, action_space)
         self._returns = np.zeros(self.num_envs)
         self._lengths = np.zeros(self.num_envs, np.int64)
@@ -184,5 +185,5 @@ class QuadSimVecEnv(VecEnv):
     def _frames(self, indices) -> list[np.ndarray]:
         state = jax.tree.map(np.asarray, self.state)
         out = {"x": state.x, "reference": state.reference, "time": state.time[:, None], "torque": state.torque}
-        self._renderer = self._renderer or render.AttitudeRenderer()
+        self._renderer = self._renderer or make_renderer("rgb_array")
         return render_frames(self._renderer, out, indices)
