@@ -13,6 +13,7 @@ trajectory is the core's for the same seed and actions.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 from typing import Any
 
@@ -23,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from quadsim_jax import dynamics, render
-from quadsim_jax.config import RATE_INDEX
+from quadsim_jax.config import PARAM_DEFAULTS, RATE_INDEX, EnvParams, make_params
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
 NOISE_SIGMAS = 10.0  # Gaussian noise is bounded at this many standard deviations in the observation bounds
@@ -214,6 +215,14 @@ class BatchedCore:
         return self._result(state)
 
     @functools.partial(jax.jit, static_argnums=0)
+    def reset_with(
+        self, words: jax.Array, seeds: jax.Array, mask: jax.Array, params: EnvParams
+    ) -> tuple[jax.Array, jax.Array]:
+        """`reset` from per-env `params` (batched `EnvParams`) where `mask`."""
+        fresh = jax.vmap(self.env.reset)(jax.vmap(jax.random.PRNGKey)(seeds), params)
+        return self._result(select(mask, fresh, self.codec.unpack(words)))
+
+    @functools.partial(jax.jit, static_argnums=0)
     def next_episode(self, words: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The core's next episode from each state's own key where `mask`."""
         state = self.codec.unpack(words)
@@ -325,6 +334,39 @@ def render_frames(renderer: render.AttitudeRenderer, out: dict[str, np.ndarray],
     return [
         renderer.frame(out["x"][i], out["reference"][i], float(out["time"][i, 0]), out["torque"][i]) for i in indices
     ]
+
+
+EPISODE_OPTIONS = ("reference", "initial_state")
+
+
+def episode_env(env: QuadSimEnv, options: dict[str, Any], num_envs: int) -> tuple[QuadSimEnv, EnvParams] | None:
+    """The env and per-env `EnvParams` whose reset starts the episode the reset `options` ask for, or None.
+
+    `options["reference"]` and `options["initial_state"]` are (6,) for every env or (num_envs, 6), one row per
+    env, validated like the settings of the same names; they hold for that episode only.
+    """
+    given = {key: options[key] for key in EPISODE_OPTIONS if key in options}
+    if not given:
+        return None
+    current = {name: np.asarray(getattr(env.params, name)) for name in PARAM_DEFAULTS}
+    rows = []
+    for i in range(num_envs):
+        overrides = {}
+        for key, value in given.items():
+            array = np.asarray(value) if not isinstance(value, (str, bytes)) else None
+            if array is None or array.dtype.kind not in "iuf" or array.shape not in ((6,), (num_envs, 6)):
+                raise ValueError(f"options[{key!r}] must be a (6,) or ({num_envs}, 6) array of numbers; got {value!r}")
+            overrides[key] = array if array.ndim == 1 else array[i]
+        try:
+            rows.append(make_params(**{**current, **overrides}))
+        except (TypeError, ValueError) as error:
+            where = f" (env {i})" if num_envs > 1 else ""
+            raise ValueError(f"options{where}: {error}") from None
+    settings = {"reference_mode": "constant"} if "reference" in given else {}
+    if "initial_state" in given:
+        settings["random_initial_attitude"] = False
+    variant = env.replace(config=dataclasses.replace(env.config, **settings))
+    return variant, jax.tree.map(lambda *leaves: jnp.stack(leaves), *rows)
 
 
 def check_options(options: dict[str, Any] | None, allowed: tuple[str, ...]) -> dict[str, Any]:

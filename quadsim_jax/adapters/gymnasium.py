@@ -20,6 +20,7 @@ from gymnasium.vector.utils import batch_space
 from gymnasium.wrappers import TimeLimit
 
 from quadsim_jax.adapters._batched import (
+    EPISODE_OPTIONS,
     INFO_FIELDS,
     RENDER_MODES,
     STEP_FIELDS,
@@ -29,6 +30,7 @@ from quadsim_jax.adapters._batched import (
     check_render_mode,
     draw_seeds,
     ended,
+    episode_env,
     make_core,
     make_renderer,
     make_spaces,
@@ -72,10 +74,18 @@ class QuadSimGymEnv(gymnasium.Env):
         return None if frames is None else frames[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Starts an episode: fresh from `PRNGKey(seed)` if seeded or first, else the core's next episode."""
+        """Starts an episode: fresh from `PRNGKey(seed)` if seeded or first, else the core's next episode.
+
+        `options={"reference": (6,), "initial_state": (6,)}` sets either for this episode only.
+        """
         super().reset(seed=seed)
-        check_options(options, ())
-        if seed is None and self._words is not None:
+        episode = episode_env(self.env, check_options(options, EPISODE_OPTIONS), 1)
+        if episode is not None:
+            seed = draw_seeds(self.np_random, 1)[0] if seed is None else seed
+            words = self._core.empty(1) if self._words is None else self._words
+            core = BatchedCore.of(episode[0], self._core.fields)
+            self._words, outputs = core.reset_with(words, seed_words([seed]), self._true, episode[1])
+        elif seed is None and self._words is not None:
             self._words, outputs = self._core.next_episode(self._words, self._true)
         else:
             seed = draw_seeds(self.np_random, 1)[0] if seed is None else seed
@@ -166,8 +176,12 @@ class QuadSimVectorEnv(VectorEnv):
         return None if frames is None else tuple(frames)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env; `reset_mask` in options."""
-        options = check_options(options, ("reset_mask",))
+        """Fresh episodes; `seed` an int (env i gets seed + i) or a seed per env.
+
+        `options`: `reset_mask` (which envs to reset), and `reference` / `initial_state` for this episode, (6,)
+        for every env or (num_envs, 6).
+        """
+        options = check_options(options, ("reset_mask", *EPISODE_OPTIONS))
         seeds = self._seeds(seed)
         mask = options.get("reset_mask")
         if mask is None:
@@ -177,7 +191,12 @@ class QuadSimVectorEnv(VectorEnv):
         elif self._words is None and not mask.all():
             raise ValueError("options['reset_mask'] must be all true at the first reset")
         words = self._core.empty(self.num_envs) if self._words is None else self._words
-        self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
+        episode = episode_env(self.env, options, self.num_envs)
+        if episode is None:
+            self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
+        else:
+            core = BatchedCore.of(episode[0], self._core.fields)
+            self._words, outputs = core.reset_with(words, seed_words(seeds), mask, episode[1])
         out = self._out = self._core.host(outputs)
         self._ended = ended(out)
         return out["obs"].astype(np.float32), self._infos(out)

@@ -22,12 +22,14 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from quadsim_jax import render
 from quadsim_jax.adapters._batched import (
+    EPISODE_OPTIONS,
     STEP_FIELDS,
     BatchedCore,
     check_num_envs,
     check_options,
     check_render_mode,
     draw_seeds,
+    episode_env,
     make_core,
     make_renderer,
     make_spaces,
@@ -73,13 +75,23 @@ class QuadSimVecEnv(VecEnv):
         return f"QuadSimVecEnv({variant_label(self.env)}, num_envs={self.num_envs})"
 
     def reset(self) -> VecEnvObs:
-        """Fresh episodes for every env, seeded by the last `seed()` call (then forgotten)."""
-        for options in self._options:
-            check_options(options, ())
+        """Fresh episodes for every env, seeded by the last `seed()` call and shaped by the last `set_options()`
+        (`reference`, `initial_state`: the same keys for every env), both then forgotten."""
+        options = [check_options(o, EPISODE_OPTIONS) for o in self._options]
+        keys = {tuple(sorted(o)) for o in options}
+        if len(keys) > 1:
+            raise ValueError(f"set_options must give every env the same keys; got {sorted(keys)}")
+        stacked = {key: np.stack([np.asarray(o[key]) for o in options]) for key in keys.pop()}
+        episode = episode_env(self.env, stacked, self.num_envs)
         drawn = iter(draw_seeds(np.random.default_rng(np.random.randint(2**31)), self.num_envs))
-        seeds = [next(drawn) if s is None else s for s in self._seeds]
+        seeds = seed_words([next(drawn) if s is None else s for s in self._seeds])
         words = self._core.empty(self.num_envs) if self._words is None else self._words
-        self._words, outputs = self._core.reset(words, seed_words(seeds), np.ones(self.num_envs, bool))
+        everyone = np.ones(self.num_envs, bool)
+        if episode is None:
+            self._words, outputs = self._core.reset(words, seeds, everyone)
+        else:
+            core = BatchedCore.of(episode[0], self._core.fields)
+            self._words, outputs = core.reset_with(words, seeds, everyone, episode[1])
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0

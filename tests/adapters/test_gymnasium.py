@@ -213,3 +213,27 @@ def test_spec_max_episode_steps_is_the_episode_length_and_the_env_truncates_ther
     flags = [env.step(np.zeros(3, np.float32))[3] for _ in range(12)]
     assert flags == [False] * 11 + [True]
     assert env.unwrapped.state.truncated  # the core's own flag, not only the TimeLimit's
+
+
+def test_reset_options_set_the_episode_only_and_are_validated():
+    env = QuadSimGymEnv(nonlinear=False)
+    reference = np.array([0.5, 0.0, 0.0, 0.0, -0.5, 0.0])
+    _, info = env.reset(seed=1, options={"reference": reference, "initial_state": [0.1, 0, 0, 0, 0, 0]})
+    np.testing.assert_allclose(info["reference"], reference, rtol=1e-6)
+    np.testing.assert_allclose(info["x"], [0.1, 0, 0, 0, 0, 0], rtol=1e-6)
+    _, info = env.reset()
+    assert not np.allclose(info["reference"], reference)  # the next episode draws its own reference again
+    with pytest.raises(ValueError, match="reference"):
+        env.reset(options={"reference": [np.nan] * 6})
+    with pytest.raises(ValueError, match="initial_state"):
+        env.reset(options={"initial_state": [0.0, 1e9, 0, 0, 0, 0]})
+    with pytest.raises(ValueError, match="reference.*initial_state"):
+        env.reset(options={"state": 1})
+    vec = QuadSimVectorEnv(2, nonlinear=False)
+    rows = np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 1.0, 0, 0, 0]])
+    _, infos = vec.reset(seed=0, options={"reference": rows})
+    np.testing.assert_allclose(infos["reference"], rows, rtol=1e-6)
+    _, infos = vec.reset(seed=0, options={"initial_state": np.zeros(6)})
+    np.testing.assert_allclose(infos["x"], np.zeros((2, 6)))
+    with pytest.raises(ValueError, match=r"\(2, 6\)"):
+        vec.reset(options={"reference": np.zeros((3, 6))})

@@ -179,3 +179,15 @@ def test_vec_env_rgb_array_frames_follow_the_attitude_and_human_needs_a_display(
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(RuntimeError, match="rgb_array"):
         QuadSimVecEnv(2, render_mode="human")
+
+
+def test_vec_env_set_options_sets_the_next_episode():
+    env = QuadSimVecEnv(2, nonlinear=False)
+    env.set_options({"reference": [0.3, 0, 0.2, 0, 0.1, 0]})
+    env.reset()
+    np.testing.assert_allclose(env.get_attr("reference")[1], [0.3, 0, 0.2, 0, 0.1, 0], rtol=1e-6)
+    env.reset()
+    assert not np.allclose(env.get_attr("reference")[1], [0.3, 0, 0.2, 0, 0.1, 0])
+    env.set_options([{"reference": np.zeros(6)}, {}])
+    with pytest.raises(ValueError, match="same keys"):
+        env.reset()
