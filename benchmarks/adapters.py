@@ -8,8 +8,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from quadsim_jax.adapters.gymnasium import QuadSimGymEnv, QuadSimVectorEnv
 from quadsim_jax.config import EnvConfig
-from quadsim_jax.gym_env import QuadSimGymEnv, QuadSimVectorEnv
 
 WARMUP_CALLS = EnvConfig().episode_steps + 2  # compiles the step and the reset after an episode ends
 
@@ -48,7 +48,7 @@ def _vector(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
 
 
 def _sb3(settings, num_envs: int, seconds: float, rng) -> dict[str, float]:
-    from quadsim_jax.sb3_vec_env import QuadSimVecEnv
+    from quadsim_jax.adapters.sb3 import QuadSimVecEnv
 
     env = QuadSimVecEnv(num_envs, **settings)
     env.seed(0)
