@@ -41,9 +41,11 @@ def main(argv: list[str] | None = None) -> int:
         flags = f"{os.environ.get('XLA_FLAGS', '')} {HOST_DEVICE_FLAG}={CPU_DEVICES[command]}"
         os.environ["XLA_FLAGS"] = flags.strip()
     import quadsim_jax  # noqa: F401  (its XLA flag, before JAX starts)
+    from train.cli import dropping_stderr_lines
 
-    module = importlib.import_module(COMMANDS[command][0])
-    return int(module.main(command, rest) or 0)
+    with dropping_stderr_lines():
+        module = importlib.import_module(COMMANDS[command][0])
+        return int(module.main(command, rest) or 0)
 
 
 if __name__ == "__main__":

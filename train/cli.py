@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import importlib.metadata
 import math
 import os
 import pathlib
+import re
 import sys
+import threading
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -45,6 +49,40 @@ def run_main(main, argv: list[str]) -> int:
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+
+
+# XLA:CPU's AOT loader compares the features a cached executable was compiled with against the host's, and the
+# compile side lists LLVM's x86 tuning preferences (+prefer-no-gather, +prefer-no-scatter), which no host reports:
+# every load from the compilation cache logs a false mismatch (openxla/xla#44565). Only those lines are dropped.
+SPURIOUS_XLA_LOG = re.compile(
+    rb"cpu_aot_loader\.cc:\d+\] Loading XLA:CPU AOT result\. Target machine feature \+prefer-no-(gather|scatter) "
+)
+
+
+@contextlib.contextmanager
+def dropping_stderr_lines(pattern: re.Pattern[bytes] = SPURIOUS_XLA_LOG) -> Iterator[None]:
+    """Routes file descriptor 2 (Python's and XLA's C++ logging alike) through a filter dropping `pattern`'s lines."""
+    sys.stderr.flush()
+    read_fd, write_fd = os.pipe()
+    saved = os.dup(2)
+    os.dup2(write_fd, 2)
+    os.close(write_fd)
+
+    def forward() -> None:
+        with os.fdopen(read_fd, "rb") as pipe, os.fdopen(os.dup(saved), "wb", buffering=0) as out:
+            for line in pipe:
+                if not pattern.search(line):
+                    out.write(line)
+
+    thread = threading.Thread(target=forward, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+        thread.join(timeout=10)
 
 
 def split_list(text: str) -> list[str]:

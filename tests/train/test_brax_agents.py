@@ -209,4 +209,10 @@ def test_two_forced_host_devices(tmp_path):
     config = json.loads((out / "config.json").read_text())
     assert config["devices"] == 2 and config["compilation_cache"] == str(cache)
     assert list(cache.glob("*-cache")), "the compiled training programs should be in the cache"
+    again = subprocess.run(
+        [sys.executable, "-m", "train", "ppo", *args[:-4], "--out", str(tmp_path / "again"), *args[-2:]],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "cpu_aot_loader" not in again.stderr, again.stderr[-3000:]  # a clean console on a warm cache
     _check_run_folder(out, "ppo")
