@@ -1,14 +1,16 @@
 """`python -m train compare`: classical controllers and trained checkpoints on the paper's test (Table 3, Figure 2).
 
-Writes `<out>/comparison.md`, `<out>/comparison.csv` and `<out>/figure2.png` (one episode per variant, the
-paper's test); with `--robust N` also `<out>/robust.md` and `<out>/robust.csv` (N episodes per variant with
-random references, initial attitudes and noise seeds; mean and 95 % confidence interval).
+Writes `<out>/comparison.md`, `<out>/comparison.csv`, `<out>/figure2.png` (one episode per variant, the
+paper's test) and `<out>/attitude_<name>.gif` per controller (the nonlinear deterministic episode); with
+`--robust N` also `<out>/robust.md` and `<out>/robust.csv` (N episodes per variant with random references,
+initial attitudes and noise seeds; mean and 95 % confidence interval).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 
 import jax
 
@@ -94,6 +96,10 @@ def _main(command: str, argv: list[str] | None) -> int:
     paths = list(evaluation.write_tables(results, out, "comparison"))
     trajectories = {name: {v: r.trajectory for v, r in per.items()} for name, per in results.items()}
     paths.append(evaluation.plot_responses(trajectories, os.path.join(out, "figure2.png")))
+    animated = "nonlinear-deterministic" if "nonlinear-deterministic" in variants else variants[0]
+    for name, per in results.items():
+        gif = os.path.join(out, f"attitude_{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)}.gif")
+        paths.append(evaluation.attitude_gif(per[animated].trajectory, gif))
 
     if args.robust:
         robust = {}

@@ -30,7 +30,7 @@ def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
     ]
     assert compare.main("compare", argv) == 0
     assert "[2/2] LQR" in capsys.readouterr().out
-    for name in ("comparison.md", "comparison.csv", "figure2.png", "robust.md", "robust.csv"):
+    for name in ("comparison.md", "comparison.csv", "figure2.png", "robust.md", "robust.csv", "attitude_PID.gif"):
         assert (out / name).stat().st_size > 0, name
     with open(out / "comparison.csv") as f:
         rows = list(csv.DictReader(f))
