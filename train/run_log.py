@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-BASE_COLUMNS = ("seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
+BASE_COLUMNS = ("agent", "seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
 
 
 def eval_summary(rewards: Any) -> tuple[float, float, int]:
@@ -37,13 +37,15 @@ class RunLog:
         self.path = out / "training_log.csv"
         self.rows: list[dict[str, Any]] = []
         self._board = out / "tensorboard"
-        self._writers: dict[int, SummaryWriter] = {}
+        self._writers: dict[tuple[str, int], SummaryWriter] = {}
         self._writer_type = SummaryWriter
 
-    def add(self, seed: int, entry: dict[str, Any]) -> None:
-        """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*)."""
+    def add(self, seed: int, entry: dict[str, Any], agent: str = "") -> None:
+        """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*);
+        `agent` names the agent where one run folder trains several."""
         mean, half, n = entry["eval_mean"], entry["eval_ci95"], entry["eval_episodes"]
         row = {
+            "agent": agent,
             "seed": seed,
             "env_steps": int(entry["env_steps"]),
             "wall_s": float(entry["wall_s"]),
@@ -54,11 +56,12 @@ class RunLog:
         }
         row.update({k: float(v) for k, v in entry.items() if k.startswith("training/") and np.size(v) == 1})
         self.rows.append(row)
-        writer = self._writers.get(seed)
+        writer = self._writers.get((agent, seed))
         if writer is None:
-            writer = self._writers[seed] = self._writer_type(str(self._board / f"seed{seed}"))
+            folder = self._board / agent / f"seed{seed}" if agent else self._board / f"seed{seed}"
+            writer = self._writers[agent, seed] = self._writer_type(str(folder))
         for name, value in row.items():
-            if name not in ("seed", "env_steps") and math.isfinite(value):
+            if name not in ("agent", "seed", "env_steps") and math.isfinite(value):
                 writer.add_scalar(name.replace("training/", "train/"), value, row["env_steps"])
         writer.flush()
         self._write_csv()

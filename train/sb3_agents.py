@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import time
+import warnings
 from typing import Any
 
 import jax
@@ -25,6 +27,7 @@ from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.metrics import METRICS
 from quadsim_jax.rollout import Policy
 from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
+from train.run_log import RunLog, eval_summary
 
 ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
 PAPER_TIMESTEPS = 2_000_000
@@ -99,7 +102,56 @@ def _validate(args: argparse.Namespace) -> tuple[list[str], tuple[str, ...]]:
     return algos, variants
 
 
-def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+VALIDATION_EPISODES = 32
+EVALUATIONS = 6  # validation reports over a training run, the first before training
+
+
+def validation_callback(algo: str, args: argparse.Namespace, log: RunLog):
+    """An SB3 callback that scores the policy on a fixed battery of 32 episodes (random references and
+    attitudes) before training, every `timesteps / (EVALUATIONS - 1)` steps and at the end, into `log`."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from quadsim_jax.adapters.sb3 import QuadSimVecEnv
+
+    battery = QuadSimVecEnv(
+        VALIDATION_EPISODES, nonlinear=args.nonlinear, stochastic=args.stochastic, random_initial_attitude=True
+    )
+    every = max(1, args.timesteps // (EVALUATIONS - 1))
+
+    class Validate(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start, self.last = time.perf_counter(), None
+            self._report()
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps - (self.last or 0) >= every:
+                self._report()
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.last != self.num_timesteps:
+                self._report()
+
+        def _report(self) -> None:
+            battery.seed(0)  # the same episodes every time
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "not wrapped with a Monitor": the env reports them
+                rewards, _ = evaluate_policy(
+                    self.model, battery, VALIDATION_EPISODES, deterministic=True, return_episode_rewards=True
+                )
+            mean, half, n = eval_summary(rewards)
+            wall = time.perf_counter() - self.start
+            training = {f"training/{k}": v for k, v in self.model.logger.name_to_value.items() if np.isscalar(v)}
+            entry = {"env_steps": self.num_timesteps, "wall_s": wall, "sps": self.num_timesteps / max(wall, 1e-9),
+                     "eval_mean": mean, "eval_ci95": half, "eval_episodes": n, **training}  # fmt: skip
+            log.add(args.seed, entry, agent=algo)
+            self.last = self.num_timesteps
+
+    return Validate()
+
+
+def train_agent(algo: str, args: argparse.Namespace, log: RunLog) -> tuple[Any, dict[str, Any]]:
     """Trains one agent with SB3 defaults on the VecEnv; returns the model and a training summary."""
     import stable_baselines3
 
@@ -111,7 +163,8 @@ def train_agent(algo: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any
     model = algorithm("MlpPolicy", venv, seed=args.seed, device=args.device)
     start = time.perf_counter()
     print(f"{algo}: training {args.timesteps:,d} steps...", flush=True)
-    model.learn(total_timesteps=args.timesteps, progress_bar=args.progress_bar)
+    callback = validation_callback(algo, args, log)
+    model.learn(total_timesteps=args.timesteps, progress_bar=args.progress_bar, callback=callback)
     seconds = time.perf_counter() - start
     returns = [episode["r"] for episode in model.ep_info_buffer]
     summary = {
@@ -141,6 +194,7 @@ def _main(command: str, argv: list[str] | None) -> int:
     torch.set_num_threads(args.torch_threads)
 
     os.makedirs(args.out, exist_ok=True)
+    log = RunLog(pathlib.Path(args.out))
     key = jax.random.PRNGKey(args.seed)
     results, robust, training = {}, {}, {}
     for algo in algos:
@@ -150,7 +204,7 @@ def _main(command: str, argv: list[str] | None) -> int:
                 raise UsageError(f"--eval-only needs a saved agent at {path}")
             model = getattr(stable_baselines3, ALGORITHMS[algo]).load(path, device=args.device)
         else:
-            model, training[algo] = train_agent(algo, args)
+            model, training[algo] = train_agent(algo, args, log)
             model.save(path)
             done = training[algo]
             print(f"{algo}: trained {done['timesteps']} steps in {done['train_seconds']:.1f} s")
@@ -167,6 +221,7 @@ def _main(command: str, argv: list[str] | None) -> int:
     paths.append(evaluation.plot_responses(trajectories, os.path.join(args.out, "figure2.png")))
     if robust:
         paths += evaluation.write_tables(robust, args.out, "robust")
+    log.close()
     summary_path = os.path.join(args.out, "training.json")
     with open(summary_path, "w") as f:
         json.dump({"settings": vars(args), "training": training}, f, indent=2)

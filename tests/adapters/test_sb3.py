@@ -125,8 +125,15 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path):
     argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(out)]
     argv += ["--no-progress-bar"]
     assert main("sb3", argv + ["--timing-repeats", "1"]) == 0
-    for name in ("a2c.zip", "comparison.md", "comparison.csv", "figure2.png", "training.json"):
+    for name in ("a2c.zip", "comparison.md", "comparison.csv", "figure2.png", "training.json", "training_log.csv"):
         assert os.path.exists(out / name)
+    import csv
+
+    with open(out / "training_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["agent"] for r in rows] == ["a2c"] * len(rows) and len(rows) >= 2
+    assert all(int(r["eval_episodes"]) == 32 for r in rows) and int(rows[-1]["env_steps"]) >= 64
+    assert list((out / "tensorboard" / "a2c").rglob("events.out.tfevents.*"))
     assert "A2C" in (out / "comparison.md").read_text()
     assert main("sb3", argv + ["--eval-only", "--timing-repeats", "1"]) == 0
     assert main("sb3", ["--algos", "dqn"]) == 2
