@@ -95,10 +95,11 @@ def _adapters(quick: bool, log) -> dict[str, Any]:
     except Exception as error:  # an adapter bug is recorded with the results rather than losing the run
         log(f"adapters failed: {error!r}")
         return {"error": repr(error)}
-    for name in ("single", "vector", "sb3"):
+    for name in ("single", "vector_small", "vector", "sb3"):
         if name in out:
             rate = out[name].get("env_steps_per_s", out[name].get("steps_per_s"))
             log(f"adapter {name}: {rate:.0f} env steps/s")
+    log(f"adapter render: a {out['render']['frames']}-frame episode in {out['render']['seconds']:.2f} s")
     return out
 
 

@@ -67,6 +67,25 @@ def _batched_rate(step, num_envs: int, seconds: float, rng) -> dict[str, float]:
     }
 
 
+SMALL_VECTOR = 8  # the "small vector env" that must at least match one single env
+
+
+def _render_episode() -> dict[str, float]:
+    """Wall seconds to render one 250-step episode frame by frame (what a video recorder does)."""
+    from gymnasium.wrappers import RenderCollection
+
+    env = RenderCollection(QuadSimGymEnv(render_mode="rgb_array"))
+    env.reset(seed=0)
+    start = time.perf_counter()
+    done, frames = False, 0
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+        done = terminated or truncated
+    frames = len(env.render())
+    seconds = time.perf_counter() - start
+    return {"frames": frames, "seconds": seconds, "ms_per_frame": 1e3 * seconds / frames}
+
+
 def benchmark_adapters(
     num_envs: int = 1024,
     seconds: float = 2.0,
@@ -76,7 +95,8 @@ def benchmark_adapters(
 ) -> dict[str, Any]:
     """Times each adapter under uniform random actions for about `seconds` each (after a warm-up).
 
-    Returns {"setup", "single", "vector", "sb3"} dicts; "sb3" is absent without stable_baselines3.
+    Returns {"setup", "single", "vector_small", "vector", "render", "sb3"} dicts; "sb3" is absent without
+    stable_baselines3.
     """
     settings = {"nonlinear": nonlinear, "stochastic": stochastic}
     rng = np.random.default_rng(seed)
@@ -89,7 +109,9 @@ def benchmark_adapters(
             "cpu_async_dispatch": bool(jax.config.values["jax_cpu_enable_async_dispatch"]),
         },
         "single": _single(settings, seconds, rng),
+        "vector_small": _vector(settings, SMALL_VECTOR, seconds, rng),
         "vector": _vector(settings, num_envs, seconds, rng),
+        "render": _render_episode(),
     }
     try:
         import stable_baselines3  # noqa: F401

@@ -125,7 +125,15 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path):
     argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(out)]
     argv += ["--no-progress-bar"]
     assert main("sb3", argv + ["--timing-repeats", "1"]) == 0
-    for name in ("a2c.zip", "comparison.md", "comparison.csv", "figure2.png", "training.json", "training_log.csv"):
+    for name in (
+        "a2c.zip",
+        "comparison.md",
+        "comparison.csv",
+        "figure2.png",
+        "training.json",
+        "training_log.csv",
+        "attitude_a2c.gif",
+    ):
         assert os.path.exists(out / name)
     import csv
 

@@ -31,6 +31,9 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     assert results["speedup_vs_paper"]["best_sharded"] > 0 and results["speedup_vs_paper_lean"]["one_env"] > 0
     sharded = results["sharding"]["rows"]
     assert [(r["devices"], r["chunk_size"]) for r in sharded] == [(1, None), (2, None), (2, 16)]
+    adapters = results["adapters"]
+    assert adapters["vector_small"]["num_envs"] == 8 and adapters["vector_small"]["env_steps_per_s"] > 0
+    assert adapters["render"]["frames"] == 251 and adapters["render"]["seconds"] > 0
     (ppo,) = results["training"]["rows"]
     assert ppo["algo"] == "ppo" and ppo["num_timesteps"] == 4096 and ppo["train_wall_s"] > 0
 
