@@ -9,7 +9,7 @@ import sys
 # PPO on a CPU trains on two host devices, one per core. A fixed count, not the core count, so a seed gives the
 # same run on any CPU; a count already in XLA_FLAGS wins. XLA reads the flag when its CPU backend starts, so it
 # is set here, before any JAX import.
-CPU_DEVICES = {"ppo": 2}
+CPU_DEVICES = {"ppo": 2, "study": 2}
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
 
 COMMANDS = {
@@ -18,6 +18,7 @@ COMMANDS = {
     "apg": ("train.brax_agents", "Brax analytic policy gradient through the differentiable dynamics"),
     "compare": ("train.compare", "classical controllers and checkpoints on the paper's test (Table 3, Figure 2)"),
     "sb3": ("train.sb3_agents", "the paper's Stable-Baselines3 agents through the Gymnasium adapter"),
+    "study": ("train.study", "N seeds of each learned agent against the classical controllers, with intervals"),
 }
 
 

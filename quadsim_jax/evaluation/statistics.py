@@ -1,0 +1,89 @@
+"""Statistics for comparing few training runs: Student-t and bootstrap intervals, the interquartile mean, and
+the probability of improvement (after Agarwal et al. 2021, "Deep RL at the Edge of the Statistical Precipice",
+the rliable recommendations for few-run RL).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def _sample(values) -> np.ndarray:
+    array = np.asarray(values, np.float64).reshape(-1)
+    return array[np.isfinite(array)]
+
+
+def mean_ci(values, confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(mean, low, high): the mean and its Student-t interval (NaN bounds for fewer than two finite values)."""
+    sample = _sample(values)
+    if sample.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(sample.mean())
+    if sample.size < 2:
+        return mean, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + confidence / 2, sample.size - 1) * sample.std(ddof=1) / math.sqrt(sample.size))
+    return mean, mean - half, mean + half
+
+
+def iqm(values) -> float:
+    """The interquartile mean: the mean of the middle 50 % (scipy's `trim_mean` with 25 % cut at each end)."""
+    sample = _sample(values)
+    return float(stats.trim_mean(sample, 0.25)) if sample.size else math.nan
+
+
+def bootstrap_ci(
+    values,
+    statistic: Callable[[np.ndarray], float],
+    seed: int = 0,
+    confidence: float = CONFIDENCE,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of `statistic` over resamples of `values` (NumPy generator `seed`)."""
+    sample = _sample(values)
+    if sample.size < 2:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, sample.size, size=(resamples, sample.size))
+    estimates = np.array([statistic(sample[row]) for row in draws])
+    tail = (1 - confidence) / 2
+    return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
+
+
+def probability_of_improvement(scores, baseline) -> float:
+    """P(score > baseline) + P(score = baseline) / 2 over paired entries (the same episodes for both)."""
+    scores, baseline = np.asarray(scores, np.float64), np.asarray(baseline, np.float64)
+    if scores.shape != baseline.shape:
+        raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
+    return float(np.mean(scores > baseline) + 0.5 * np.mean(scores == baseline))
+
+
+def paired_bootstrap_ci(
+    scores, baseline, seed: int = 0, confidence: float = CONFIDENCE, resamples: int = BOOTSTRAP_RESAMPLES
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of `probability_of_improvement`, resampling the pairs together."""
+    scores, baseline = np.asarray(scores, np.float64).reshape(-1), np.asarray(baseline, np.float64).reshape(-1)
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, scores.size, size=(resamples, scores.size))
+    estimates = np.array([probability_of_improvement(scores[row], baseline[row]) for row in draws])
+    tail = (1 - confidence) / 2
+    return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
+
+
+def summary(values, seed: int = 0) -> dict:
+    """`{"values", "mean", "ci95", "iqm", "iqm_ci95"}` of per-run values (t interval; IQM with a bootstrap one)."""
+    sample = _sample(values)
+    mean, low, high = mean_ci(sample)
+    return {
+        "values": np.asarray(values, np.float64).reshape(-1).tolist(),
+        "mean": mean,
+        "ci95": [low, high],
+        "iqm": iqm(sample),
+        "iqm_ci95": list(bootstrap_ci(sample, iqm, seed)),
+    }

@@ -1,0 +1,51 @@
+"""The study's statistics against scipy, numpy and closed forms on known data."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from quadsim_jax.evaluation import statistics
+
+
+def test_mean_ci_is_scipys_t_interval():
+    values = np.array([-0.958, -0.961, -0.949, -0.993, -0.974])
+    mean, low, high = statistics.mean_ci(values)
+    expected = stats.t.interval(0.95, 4, loc=values.mean(), scale=stats.sem(values))
+    assert mean == pytest.approx(values.mean()) and (low, high) == pytest.approx(expected)
+
+
+def test_t_interval_covers_the_true_mean_95_percent_of_the_time():
+    rng = np.random.default_rng(0)
+    samples = rng.normal(1.5, 2.0, size=(4000, 5))
+    hits = 0
+    for row in samples:
+        _, low, high = statistics.mean_ci(row)
+        hits += low <= 1.5 <= high
+    assert 0.935 <= hits / len(samples) <= 0.965
+
+
+def test_iqm_is_the_25_percent_trimmed_mean():
+    values = np.array([10.0, -3.0, 1.0, 2.0, 3.0, 4.0, 100.0, 5.0])
+    assert statistics.iqm(values) == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0]))
+    assert statistics.iqm(values) == pytest.approx(stats.trim_mean(values, 0.25))
+
+
+def test_bootstrap_interval_of_the_mean_matches_the_normal_interval_on_a_large_sample():
+    sample = np.random.default_rng(1).normal(0.0, 1.0, 4000)
+    low, high = statistics.bootstrap_ci(sample, np.mean, seed=3)
+    half = 1.96 / np.sqrt(sample.size)
+    assert low == pytest.approx(sample.mean() - half, abs=0.01) and high == pytest.approx(
+        sample.mean() + half, abs=0.01
+    )
+
+
+def test_probability_of_improvement_counts_pairs_with_half_ties():
+    scores = np.array([1.0, 2.0, 3.0, 4.0])
+    baseline = np.array([0.0, 2.0, 5.0, 1.0])
+    brute = sum((s > b) + 0.5 * (s == b) for s, b in zip(scores, baseline)) / 4
+    assert statistics.probability_of_improvement(scores, baseline) == pytest.approx(brute) == 0.625
+    assert statistics.probability_of_improvement(baseline, baseline) == 0.5
+    low, high = statistics.paired_bootstrap_ci(scores + 10, baseline)
+    assert low == high == 1.0
+    with pytest.raises(ValueError, match="paired"):
+        statistics.probability_of_improvement(scores, baseline[:3])

@@ -1,0 +1,51 @@
+"""`python -m train study` end to end on tiny budgets, resumed once, and its user mistakes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from train import study
+
+TINY_PPO = "ppo=--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
+
+
+@pytest.mark.slow
+def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = ["--algos", "ppo", "--seeds", "2", "--controllers", "PID,LQR", "--episodes", "3", "--out", str(out)]
+    assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0
+    result = json.loads((out / "study.json").read_text())
+    assert set(result["agents"]) == {"ppo", "PID", "LQR"}
+    ppo, lqr = result["agents"]["ppo"], result["agents"]["LQR"]
+    assert ppo["kind"] == "learned" and lqr["kind"] == "classical"
+    reward = ppo["paper_test"]["total_reward"]
+    assert len(reward["values"]) == 2 and reward["mean"] == pytest.approx(np.mean(reward["values"]))
+    assert reward["ci95"][0] <= reward["mean"] <= reward["ci95"][1]
+    assert ppo["robust"]["episodes"] == 12 and lqr["robust"]["p_beats_lqr"] == 0.5  # 3 episodes x 4 variants
+    assert ppo["train_seconds"] > 0 and lqr["train_seconds"] is None
+    assert lqr["paper_test"]["total_reward"]["mean"] == pytest.approx(-0.928, abs=0.01)  # LQR on the paper's test
+    assert (out / "study.png").stat().st_size > 0 and "paper PPO" in (out / "study.md").read_text()
+    trained = (out / "ppo" / "metrics.json").stat().st_mtime
+    capsys.readouterr()
+    assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0  # resumed: nothing retrains
+    assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
+    assert "training ppo" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--algos", "dqn"], "--algos"),
+        (["--controllers", "Bogus"], "--controllers"),
+        (["--seeds", "1"], "--seeds"),
+        (["--train-args", "sac=--num-timesteps 10"], "--train-args"),
+        (["--train-args", "ppo=--num-timesteps abc"], "--num-timesteps"),
+    ],
+)
+def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
+    out = tmp_path / "study"
+    assert study.main("study", ["--algos", "ppo", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and flag in err
+    assert not out.exists()

@@ -1,0 +1,197 @@
+"""`python -m train study`: many independent trainings against the classical controllers, with intervals.
+
+Every learned algorithm trains `--seeds` seeds (PPO's in one program over all local devices; SAC and APG one
+after another) into `<out>/<algo>/`, a run folder like `python -m train <algo>` writes. Every agent (each
+seed's final policy) and every classical controller then runs the same episodes: the paper's test on the four
+variants and a robust battery of `--episodes` episodes per variant (random references, initial attitudes and
+noise, one key for all agents: paired). A rerun into the same `--out` skips what is finished.
+
+`study.json`: per agent its kind, the paper's test per metric (values per seed, mean and Student-t 95 % CI;
+the interquartile mean with a percentile-bootstrap CI), the robust battery's total reward (mean and t CI over
+seeds for learned agents, over episodes for classical ones) and the probability that it beats LQR on the paired
+battery (with a bootstrap CI over the pairs). `study.md`: Table 3 with intervals beside the paper's own rows.
+`study.png`: the per-seed rewards and the step responses with their CI bands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shlex
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from quadsim_jax import evaluation
+from quadsim_jax.agents import checkpoint
+from quadsim_jax.controllers import CONTROLLERS
+from quadsim_jax.evaluation import statistics
+from quadsim_jax.metrics import METRICS
+from train import brax_agents, brax_flags, study_report
+from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
+
+HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
+BASELINE = "LQR"
+
+
+def build_parser(command: str = "study") -> argparse.ArgumentParser:
+    """The command's options."""
+    parser = Parser(
+        prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
+    parser.add_argument(
+        "--algos", default="ppo,sac,apg", help=f"learned agents among {', '.join(brax_flags.ALGORITHMS)}"
+    )
+    parser.add_argument("--seeds", type=int, default=5, help="independent trainings per algorithm")
+    parser.add_argument("--seed", type=int, default=0, help="first training seed")
+    parser.add_argument(
+        "--controllers", default="PID,LQR,LQG,MPC", help=f"classical controllers among {', '.join(CONTROLLERS)}"
+    )
+    parser.add_argument("--episodes", type=int, default=100, help="robust-battery episodes per variant")
+    parser.add_argument("--eval-seed", type=int, default=0, help="key of the robust battery (the same for all)")
+    parser.add_argument("--out", default=None, help="study folder (default: a new runs/study-<timestamp>)")
+    parser.add_argument(
+        "--train-args",
+        action="append",
+        default=[],
+        metavar="ALGO=FLAGS",
+        help="flags for one algorithm's trainer, as `python -m train ALGO` takes them (repeatable)",
+    )
+    return parser
+
+
+class Clock:
+    """Progress lines: what runs, done/total, elapsed and an estimate of the time left."""
+
+    def __init__(self, total: int):
+        self.total, self.done, self.start = total, 0, time.perf_counter()
+
+    def say(self, what: str) -> None:
+        """Prints `what` with the progress so far."""
+        elapsed = time.perf_counter() - self.start
+        left = f", ~{elapsed / self.done * (self.total - self.done):.0f} s left" if self.done else ""
+        print(f"[study {self.done}/{self.total}, {elapsed:.0f} s{left}] {what}", flush=True)
+
+    def tick(self) -> None:
+        """Counts one unit of work as done."""
+        self.done += 1
+
+
+def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[str, Any]:
+    """`python -m train <algo>` for every seed into `folder`; its metrics.json (reused if already there)."""
+    if (folder / "metrics.json").is_file():
+        return json.loads((folder / "metrics.json").read_text())
+    argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder), *flags]
+    config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.json").write_text(json.dumps(config, indent=2))
+    brax_agents.train_and_evaluate(algo, config, folder)
+    return json.loads((folder / "metrics.json").read_text())
+
+
+def battery(name: str, policies: list, args, folder: pathlib.Path) -> dict[str, Any]:
+    """Paper's test and robust battery of each policy (one per seed), cached in `folder/<name>.json`."""
+    path = folder / f"{name}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    key = jax.random.PRNGKey(args.eval_seed)
+    paper, robust, responses = [], [], []
+    for policy in policies:
+        results = evaluation.evaluate(policy, key, timing_repeats=1)
+        paper.append({v: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in results.items()})
+        responses.append(np.asarray(results[HEADLINE].trajectory.x).tolist())
+        runs = evaluation.evaluate_robust(policy, key, args.episodes)
+        robust.append({v: np.asarray(r.metrics["total_reward"]).tolist() for v, r in runs.items()})
+    time_axis = np.asarray(results[HEADLINE].trajectory.time).tolist()
+    result = {"paper": paper, "robust": robust, "responses": responses, "time": time_axis}
+    folder.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(jsonable(result)))
+    return result
+
+
+def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None) -> dict:
+    """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
+    paper = {m: statistics.summary([p[HEADLINE][m] for p in runs["paper"]]) for m in METRICS}
+    by_variant = {
+        v: {m: statistics.summary([p[v][m] for p in runs["paper"]]) for m in METRICS} for v in evaluation.ALL_VARIANTS
+    }
+    per_seed = [np.concatenate([r[v] for v in evaluation.ALL_VARIANTS]) for r in runs["robust"]]
+    base = np.concatenate([baseline["robust"][0][v] for v in evaluation.ALL_VARIANTS])
+    if kind == "learned":
+        mean, low, high = statistics.mean_ci([np.mean(s) for s in per_seed])
+    else:
+        mean, low, high = statistics.mean_ci(per_seed[0])
+    pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))
+    return {
+        "kind": kind,
+        "variant": HEADLINE,
+        "paper_test": paper,
+        "paper_test_by_variant": by_variant,
+        "robust": {
+            "episodes": int(base.size),
+            "total_reward": {"mean": mean, "ci95": [low, high]},
+            "p_beats_lqr": statistics.probability_of_improvement(*pairs),
+            "p_beats_lqr_ci95": list(statistics.paired_bootstrap_ci(*pairs)),
+        },
+        "train_seconds": train_seconds,
+    }
+
+
+def main(command: str = "study", argv: list[str] | None = None) -> int:
+    """Runs (or resumes) the study and writes study.json, study.md and study.png."""
+    return run_main(lambda a: _main(command, a), argv)
+
+
+def _main(command: str, argv: list[str] | None) -> int:
+    args = build_parser(command).parse_args(argv)
+    algos = split_list(args.algos)
+    controllers = split_list(args.controllers)
+    if any(a not in brax_flags.ALGORITHMS for a in algos):
+        raise UsageError(f"--algos must be among {', '.join(brax_flags.ALGORITHMS)}; got {args.algos!r}")
+    if any(c not in CONTROLLERS for c in controllers):
+        raise UsageError(f"--controllers must be among {', '.join(CONTROLLERS)}; got {args.controllers!r}")
+    if args.seeds < 2 or args.episodes < 2:
+        raise UsageError(
+            f"--seeds and --episodes must be at least 2 for an interval; got {args.seeds}, {args.episodes}"
+        )
+    flags: dict[str, list[str]] = {a: [] for a in algos}
+    for item in args.train_args:
+        algo, _, text = item.partition("=")
+        if algo not in flags:
+            raise UsageError(f"--train-args must be ALGO=FLAGS with ALGO among {', '.join(algos)}; got {item!r}")
+        flags[algo] += shlex.split(text)
+    for algo in algos:  # a bad trainer flag fails here, before anything trains
+        brax_flags.resolve(
+            algo, brax_flags.build_parser(algo).parse_args(["--seeds", str(args.seeds), *flags[algo]]), 1
+        )
+    out = run_folder(args.out, command)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys([BASELINE, *controllers]))
+    clock = Clock(2 * len(algos) + len(names))
+    classical = {}
+    for name in names:
+        clock.say(f"evaluating {name} on the paper's test and {args.episodes} x 4 robust episodes")
+        classical[name] = battery(name, [CONTROLLERS[name]], args, out / "classical")
+        clock.tick()
+    learned, seconds = {}, {}
+    for algo in algos:
+        clock.say(f"training {algo} ({args.seeds} seeds)")
+        metrics = train_algo(algo, args, flags[algo], out / algo)
+        seconds[algo] = float(max(metrics["train_wall_s"]) if algo == "ppo" else sum(metrics["train_wall_s"]))
+        clock.tick()
+        clock.say(f"evaluating {algo}'s {args.seeds} final policies")
+        policies = [checkpoint.load_policy(folder) for folder in metrics["checkpoints"]]
+        learned[algo] = battery("evaluation", policies, args, out / algo)
+        clock.tick()
+    agents = {algo: agent_summary("learned", learned[algo], classical[BASELINE], seconds[algo]) for algo in algos}
+    agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})
+    study = {"settings": vars(args), "agents": agents}
+    (out / "study.json").write_text(json.dumps(jsonable(study), indent=2))
+    study_report.write_markdown(study, out / "study.md")
+    study_report.write_figure(study, {**learned, **{n: classical[n] for n in controllers}}, out / "study.png")
+    clock.say(f"done; {out / 'study.md'}")
+    print((out / "study.md").read_text())
+    return 0

@@ -1,0 +1,117 @@
+"""The study's report: `study.md` (Table 3 with intervals beside the paper's rows) and `study.png`."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from quadsim_jax.evaluation import figures, statistics
+from quadsim_jax.metrics import METRICS, UNITS
+
+# The paper's Table 3 (its agents trained 2 M steps with SB3 defaults; one run each).
+PAPER_TABLE3 = {
+    "PID": (2.804, 0.420, 3.280, 11.97, 1.300, 0.003, -1.566),
+    "DDPG": (4.310, 0.400, 0.640, 0.0, 5.0, 0.328, -14.13),
+    "PPO": (4.230, 0.220, 0.960, 0.301, 0.480, 0.052, -1.340),
+    "SAC": (4.531, 0.160, 1.160, 61.62, 0.600, 0.256, -1.922),
+    "TD3": (3.990, 0.240, 1.220, 6.872, 0.560, 0.054, -2.761),
+    "A2C": (4.176, 0.400, 1.980, 18.20, 0.840, 0.236, -3.178),
+}
+
+
+def _cell(entry: dict[str, Any]) -> str:
+    mean, (low, high) = entry["mean"], entry["ci95"]
+    if not math.isfinite(mean):
+        return "diverged"
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return f"{mean:.4g}"
+    return f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+
+
+def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
+    """Table 3 of the study's agents (mean and 95 % CI) beside the paper's own rows, then the robust battery."""
+    agents = study["agents"]
+    settings = study["settings"]
+    names = list(agents)
+    lines = [
+        "# Study: learned agents against classical controllers",
+        "",
+        f"{settings['seeds']} independent trainings per learned agent (seeds {settings['seed']}..."
+        f"{settings['seed'] + settings['seeds'] - 1}), each seed's final policy; classical controllers are "
+        "deterministic designs evaluated once on the paper's test.",
+        "Cells: mean [95 % Student-t CI] over seeds (learned) on the paper's step test, "
+        f"{next(iter(agents.values()))['variant']} variant; metrics on phi, theta and psi averaged (see "
+        "metrics.md of any run folder for the definitions). The paper's columns are its single runs (phi only).",
+        "",
+        "| metric | " + " | ".join(names) + " | " + " | ".join(f"paper {n}" for n in PAPER_TABLE3) + " |",
+        "|---|" + "---|" * (len(names) + len(PAPER_TABLE3)),
+    ]
+    for index, metric in enumerate(METRICS):
+        unit = f" ({UNITS[metric]})" if UNITS[metric] else ""
+        cells = [_cell(agents[n]["paper_test"][metric]) for n in names]
+        paper = [f"{row[index]:.4g}" for row in PAPER_TABLE3.values()]
+        lines.append(f"| {metric.replace('_', ' ')}{unit} | " + " | ".join(cells + paper) + " |")
+    iqms = [a["paper_test"]["total_reward"] for a in agents.values()]
+    iqm_cells = [f"{r['iqm']:.4g} {_interval(r['iqm_ci95'])}" for r in iqms]
+    lines += ["", "| total reward, interquartile mean [bootstrap 95 % CI] | " + " | ".join(iqm_cells) + " |"]
+    episodes = next(iter(agents.values()))["robust"]["episodes"]
+    lines += [
+        "",
+        f"## Robust battery: {episodes} episodes (all four variants), the same for every agent",
+        "",
+        "Random references, random initial attitudes, noise where the variant has it. Total reward: mean [95 % t CI]"
+        " over seeds of each seed's battery mean (learned) or over episodes (classical). P(beats LQR): the share of "
+        "paired episodes with a higher total reward than LQR's (ties count half), with a bootstrap CI over the pairs.",
+        "",
+        "| agent | kind | total reward | P(beats LQR) | training (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, agent in agents.items():
+        robust = agent["robust"]
+        seconds = "" if agent["train_seconds"] is None else f"{agent['train_seconds']:.0f}"
+        lines.append(
+            f"| {name} | {agent['kind']} | {_cell(robust['total_reward'])} | {robust['p_beats_lqr']:.3f} "
+            f"{_interval(robust['p_beats_lqr_ci95'])} | {seconds} |"
+        )
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _interval(bounds) -> str:
+    low, high = bounds
+    return f"[{low:.3g}, {high:.3g}]" if math.isfinite(low) and math.isfinite(high) else ""
+
+
+def write_figure(study: dict[str, Any], runs: dict[str, dict[str, Any]], path: pathlib.Path) -> None:
+    """Per-seed paper-test rewards per agent, and phi's step response with a CI band over seeds."""
+    fig = Figure(figsize=(12, 4.5), layout="tight")
+    left, right = fig.subplots(1, 2)
+    for index, agent in enumerate(study["agents"].values()):
+        values = np.asarray(agent["paper_test"]["total_reward"]["values"], np.float64)
+        left.scatter(np.full(values.size, index), values, s=18, zorder=3)
+        mean, (low, high) = agent["paper_test"]["total_reward"]["mean"], agent["paper_test"]["total_reward"]["ci95"]
+        if math.isfinite(low):
+            left.errorbar(index + 0.15, mean, yerr=[[mean - low], [high - mean]], fmt="k_", capsize=4)
+    left.set_xticks(range(len(study["agents"])), list(study["agents"]), rotation=30)
+    left.set_ylabel("total reward, paper's test (per seed; mean and 95 % CI)")
+    left.grid(alpha=0.3)
+    styles = ("-", "--", ":", "-.")
+    for index, (name, run) in enumerate(runs.items()):
+        x = np.asarray(run["responses"], np.float64)[..., 0]  # (seeds, T + 1) phi
+        t = np.asarray(run["time"], np.float64)
+        style = styles[index % len(styles)]
+        line = right.plot(t, x.mean(axis=0), style, label=name, lw=1.3)[0]
+        if x.shape[0] > 1:
+            bands = np.array([statistics.mean_ci(column)[1:] for column in x.T])
+            right.fill_between(t, bands[:, 0], bands[:, 1], color=line.get_color(), alpha=0.2, lw=0)
+    right.axhline(1.0, color="k", ls="--", lw=0.8, label="reference")
+    right.set_xlabel("time (s)")
+    right.set_ylabel("phi (rad), mean over seeds and 95 % CI")
+    right.legend(fontsize=7)
+    right.grid(alpha=0.3)
+    variant = next(iter(study["agents"].values()))["variant"]
+    fig.suptitle(f"The paper's step test ({variant}): study of {study['settings']['seeds']} seeds per learned agent")
+    figures.save(fig, path)
