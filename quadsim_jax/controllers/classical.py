@@ -100,7 +100,13 @@ class LQGState(NamedTuple):
 
 
 def kalman_filter_gain(env: QuadSimEnv) -> np.ndarray:
-    """(6, 6) steady-state Kalman gain for the env's process and measurement noise variances."""
+    """(6, 6) steady-state Kalman gain for the noise the env actually has.
+
+    A deterministic variant measures the state exactly, whatever its (unused) noise parameters say: the gain is
+    the identity, the limit of vanishing measurement noise, so the estimate is the measurement and LQG is LQR.
+    """
+    if not env.config.stochastic:
+        return np.eye(6)
     params = env.params
     measurement_var = np.asarray(params.measurement_noise_var, np.float64)
     if not np.all(measurement_var > 0):
@@ -111,7 +117,7 @@ def kalman_filter_gain(env: QuadSimEnv) -> np.ndarray:
 
 
 def lqg(env: QuadSimEnv) -> Policy:
-    """Discrete LQR on a steady-state Kalman estimate of the error, covariances from the env's noise settings.
+    """Discrete LQR on a steady-state Kalman estimate of the error, covariances from the noise the env has.
 
     The error obeys `e' = Ad e - Bd a - Gd w` (rate references are 0), the measurement is `e - v`; the
     innovation and estimate are wrapped on angles. The first observation initialises the estimate. The noise

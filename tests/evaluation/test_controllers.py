@@ -208,4 +208,15 @@ def test_bad_controller_settings_raise(linear_env):
     with pytest.raises(ValueError, match="tol"):
         ctl.nmpc(linear_env, tol=0.0)
     with pytest.raises(ValueError, match="measurement_noise_var"):
-        ctl.lqg(make_paper_eval(measurement_noise_var=0.0))
+        ctl.lqg(make_paper_eval(stochastic=True, measurement_noise_var=0.0))
+
+
+@pytest.mark.parametrize("nonlinear", [False, True])
+def test_lqg_is_lqr_where_the_variant_has_no_noise(nonlinear):
+    """The textbook limit: with exact measurements the Kalman estimate is the measurement."""
+    env = make_paper_eval(nonlinear=nonlinear)
+    lqg_policy, lqr_policy = ctl.lqg(env), ctl.lqr(env)
+    lqg, _ = jax.jit(lambda k: rollout(env, lqg_policy, k))(jax.random.PRNGKey(0))
+    lqr, _ = jax.jit(lambda k: rollout(env, lqr_policy, k))(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(lqg.x), np.asarray(lqr.x), atol=1e-5)
+    assert float(lqg.total_reward) == pytest.approx(float(lqr.total_reward), rel=1e-5)
