@@ -56,12 +56,17 @@ def bootstrap_ci(
     return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
 
 
-def probability_of_improvement(scores, baseline) -> float:
-    """P(score > baseline) + P(score = baseline) / 2 over paired entries (the same episodes for both)."""
+TIE = 1e-6  # |difference| counted as a tie: float32 rounding of an episode's total reward, not a result
+
+
+def probability_of_improvement(scores, baseline, tie: float = TIE) -> float:
+    """P(score > baseline) + P(score ~ baseline) / 2 over paired entries (the same episodes for both); pairs
+    within `tie` of each other count as ties."""
     scores, baseline = np.asarray(scores, np.float64), np.asarray(baseline, np.float64)
     if scores.shape != baseline.shape:
         raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
-    return float(np.mean(scores > baseline) + 0.5 * np.mean(scores == baseline))
+    difference = scores - baseline
+    return float(np.mean(difference > tie) + 0.5 * np.mean(np.abs(difference) <= tie))
 
 
 def paired_bootstrap_ci(

@@ -45,6 +45,7 @@ def test_probability_of_improvement_counts_pairs_with_half_ties():
     brute = sum((s > b) + 0.5 * (s == b) for s, b in zip(scores, baseline)) / 4
     assert statistics.probability_of_improvement(scores, baseline) == pytest.approx(brute) == 0.625
     assert statistics.probability_of_improvement(baseline, baseline) == 0.5
+    assert statistics.probability_of_improvement(baseline + 1e-8, baseline) == 0.5  # rounding is a tie
     low, high = statistics.paired_bootstrap_ci(scores + 10, baseline)
     assert low == high == 1.0
     with pytest.raises(ValueError, match="paired"):
