@@ -15,7 +15,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import jax
@@ -23,8 +23,12 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from quadsim_jax import dynamics, render
+from quadsim_jax import dynamics
 from quadsim_jax.config import PARAM_DEFAULTS, RATE_INDEX, EnvParams, make_params
+
+if TYPE_CHECKING:  # rendering imports matplotlib: only for adapters that render
+    from quadsim_jax.render import AttitudeRenderer
+
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
 NOISE_SIGMAS = 10.0  # Gaussian noise is bounded at this many standard deviations in the observation bounds
@@ -304,11 +308,13 @@ def check_render_mode(render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in RENDER_MODES:
         raise ValueError(f"render_mode must be None or one of {RENDER_MODES}; got {render_mode!r}")
     if render_mode == "human":
+        from quadsim_jax import render
+
         render.require_display()
 
 
 def render_outputs(
-    render_mode: str | None, renderer: render.AttitudeRenderer | None, out: dict[str, np.ndarray] | None, indices
+    render_mode: str | None, renderer: AttitudeRenderer | None, out: dict[str, np.ndarray] | None, indices
 ) -> list[np.ndarray] | None:
     """`render()` of an adapter: the frames of the envs at `indices` ("rgb_array"), or None after showing them
     tiled ("human") or, with a warning, without a render mode."""
@@ -319,17 +325,23 @@ def render_outputs(
         raise RuntimeError("call reset() before render()")
     frames = render_frames(renderer, out, indices)
     if render_mode == "human":
+        from quadsim_jax import render
+
         render.show(render.tile(frames))
         return None
     return frames
 
 
-def make_renderer(render_mode: str | None) -> render.AttitudeRenderer | None:
+def make_renderer(render_mode: str | None) -> AttitudeRenderer | None:
     """The renderer an adapter needs for `render_mode` (None without one)."""
-    return None if render_mode is None else render.AttitudeRenderer()
+    if render_mode is None:
+        return None
+    from quadsim_jax.render import AttitudeRenderer
+
+    return AttitudeRenderer()
 
 
-def render_frames(renderer: render.AttitudeRenderer, out: dict[str, np.ndarray], indices) -> list[np.ndarray]:
+def render_frames(renderer: AttitudeRenderer, out: dict[str, np.ndarray], indices) -> list[np.ndarray]:
     """Frames of the envs at `indices` from host outputs holding `x`, `reference`, `time` and `torque`."""
     return [
         renderer.frame(out["x"][i], out["reference"][i], float(out["time"][i, 0]), out["torque"][i]) for i in indices

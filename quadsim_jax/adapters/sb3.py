@@ -20,7 +20,6 @@ import jax
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from quadsim_jax import render
 from quadsim_jax.adapters._batched import (
     EPISODE_OPTIONS,
     STEP_FIELDS,
@@ -174,6 +173,8 @@ class QuadSimVecEnv(VecEnv):
         if method_name == "render":
             frames = self._frames(indices)
             if self.render_mode == "human":
+                from quadsim_jax import render
+
                 render.show(render.tile(frames))
                 return [None for _ in indices]
             return frames
@@ -190,6 +191,8 @@ class QuadSimVecEnv(VecEnv):
     def render(self, mode: str | None = None) -> np.ndarray | None:
         """SB3's `VecEnv.render`: the envs' frames tiled; "human" shows them in a window (no OpenCV needed)."""
         if (mode or self.render_mode) == "human" and self.render_mode == "rgb_array":
+            from quadsim_jax import render
+
             render.show(render.tile(self.get_images()))
             return None
         return super().render(mode)
