@@ -65,11 +65,12 @@ def dropping_stderr_lines(pattern: re.Pattern[bytes] = SPURIOUS_XLA_LOG) -> Iter
     sys.stderr.flush()
     read_fd, write_fd = os.pipe()
     saved = os.dup(2)
+    forward_fd = os.dup(saved)  # the thread's own copy: `saved` is closed on exit, maybe before the thread runs
     os.dup2(write_fd, 2)
     os.close(write_fd)
 
     def forward() -> None:
-        with os.fdopen(read_fd, "rb") as pipe, os.fdopen(os.dup(saved), "wb", buffering=0) as out:
+        with os.fdopen(read_fd, "rb") as pipe, os.fdopen(forward_fd, "wb", buffering=0) as out:
             for line in pipe:
                 if not pattern.search(line):
                     out.write(line)
