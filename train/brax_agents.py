@@ -42,12 +42,14 @@ class Progress:
         self.start = time.perf_counter()
         self.first: float | None = None
         self.history: list[dict[str, Any]] = []
+        self.seed_histories: list[list[dict[str, Any]]] = [[] for _ in seeds]
 
     def entry(self, entry: dict[str, Any]) -> None:
         """Records and prints one history entry of `quadsim_jax.agents.ppo.train` (values per seed)."""
         self.history.append(entry)
         for i, seed in enumerate(self.seeds):
-            self.log.add(seed, _seed_entry(entry, i))
+            self.seed_histories[i].append(_seed_entry(entry, i))
+            self.log.add(seed, self.seed_histories[i][-1])
         self._print(entry["env_steps"], float(np.mean(entry["eval_rewards"])), entry["sps"])
 
     def brax(self, step: int, metrics: dict[str, Any]) -> None:
@@ -115,8 +117,10 @@ def train_ppo(config: dict[str, Any], env, validation, seeds: list[int], log: Ru
     result = ppo.train(env, validation, ppo_config, factory_kwargs("ppo", hyper), seeds, progress.entry, initial)
     wall = time.perf_counter() - start
     return [
-        SeedRun(final, best, step, [_seed_entry(entry, i) for entry in result.history], wall)
-        for i, (final, best, step) in enumerate(zip(result.params, result.best_params, result.best_steps))
+        SeedRun(final, best, step, history, wall)
+        for final, best, step, history in zip(
+            result.params, result.best_params, result.best_steps, progress.seed_histories
+        )
     ]
 
 

@@ -10,15 +10,15 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from quadsim_jax.evaluation import statistics
+
 BASE_COLUMNS = ("agent", "seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
 
 
 def eval_summary(rewards: Any) -> tuple[float, float, int]:
-    """Mean, Student-t 95 % CI half-width and count of one evaluation's episode rewards."""
-    sample = np.asarray(rewards, np.float64).reshape(-1)
-    n = sample.size
-    half = float(stats.t.ppf(0.975, n - 1) * sample.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-    return float(sample.mean()), half, n
+    """Mean, Student-t 95 % CI half-width and count of one evaluation's (finite) episode rewards."""
+    mean, low, high = statistics.mean_ci(rewards)
+    return mean, (high - low) / 2, int(np.isfinite(np.asarray(rewards, np.float64)).sum())
 
 
 def ci95_from_std(std: float, n: int) -> float:

@@ -226,6 +226,14 @@ class BatchedCore:
         fresh = jax.vmap(self.env.reset)(jax.vmap(jax.random.PRNGKey)(seeds), params)
         return self._result(select(mask, fresh, self.codec.unpack(words)))
 
+    def reset_episode(
+        self, episode: tuple[QuadSimEnv, EnvParams] | None, words: jax.Array, seeds: jax.Array, mask: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """`reset`, or `reset_with` on the env and params of `episode_env`'s reset options where it gives any."""
+        if episode is None:
+            return self.reset(words, seeds, mask)
+        return BatchedCore.of(episode[0], self.fields).reset_with(words, seeds, mask, episode[1])
+
     @functools.partial(jax.jit, static_argnums=0)
     def next_episode(self, words: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The core's next episode from each state's own key where `mask`."""

@@ -83,8 +83,7 @@ class QuadSimGymEnv(gymnasium.Env):
         if episode is not None:
             seed = draw_seeds(self.np_random, 1)[0] if seed is None else seed
             words = self._core.empty(1) if self._words is None else self._words
-            core = BatchedCore.of(episode[0], self._core.fields)
-            self._words, outputs = core.reset_with(words, seed_words([seed]), self._true, episode[1])
+            self._words, outputs = self._core.reset_episode(episode, words, seed_words([seed]), self._true)
         elif seed is None and self._words is not None:
             self._words, outputs = self._core.next_episode(self._words, self._true)
         else:
@@ -192,11 +191,7 @@ class QuadSimVectorEnv(VectorEnv):
             raise ValueError("options['reset_mask'] must be all true at the first reset")
         words = self._core.empty(self.num_envs) if self._words is None else self._words
         episode = episode_env(self.env, options, self.num_envs)
-        if episode is None:
-            self._words, outputs = self._core.reset(words, seed_words(seeds), mask)
-        else:
-            core = BatchedCore.of(episode[0], self._core.fields)
-            self._words, outputs = core.reset_with(words, seed_words(seeds), mask, episode[1])
+        self._words, outputs = self._core.reset_episode(episode, words, seed_words(seeds), mask)
         out = self._out = self._core.host(outputs)
         self._ended = ended(out)
         return out["obs"].astype(np.float32), self._infos(out)

@@ -85,12 +85,7 @@ class QuadSimVecEnv(VecEnv):
         drawn = iter(draw_seeds(np.random.default_rng(np.random.randint(2**31)), self.num_envs))
         seeds = seed_words([next(drawn) if s is None else s for s in self._seeds])
         words = self._core.empty(self.num_envs) if self._words is None else self._words
-        everyone = np.ones(self.num_envs, bool)
-        if episode is None:
-            self._words, outputs = self._core.reset(words, seeds, everyone)
-        else:
-            core = BatchedCore.of(episode[0], self._core.fields)
-            self._words, outputs = core.reset_with(words, seeds, everyone, episode[1])
+        self._words, outputs = self._core.reset_episode(episode, words, seeds, np.ones(self.num_envs, bool))
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0

@@ -10,6 +10,7 @@ import numpy as np
 
 from quadsim_jax import metrics as metrics_lib
 from quadsim_jax import variants as variants_lib
+from quadsim_jax.evaluation import statistics
 
 FLAGS = ("rose", "settled", "terminated")
 AXIS_SYMBOLS = {"phi": "φ (roll)", "theta": "θ (pitch)", "psi": "ψ (yaw)"}
@@ -47,23 +48,11 @@ def _is_flag(name: str) -> bool:
 
 def summarize(values: dict[str, np.ndarray]) -> dict[str, tuple[float, float, int]]:
     """Mean, Student-t 95 % CI half-width (NaN for one sample) and count per metric; flags become fractions."""
-    from scipy import stats
-
     out = {}
     for name, array in values.items():
-        sample = np.asarray(array, dtype=np.float64).reshape(-1)
-        sample = sample[np.isfinite(sample)]
+        mean, low, high = statistics.mean_ci(array)
         label = f"{name}_fraction" if _is_flag(name) else name
-        n = sample.size
-        if n == 0:
-            out[label] = (math.nan, math.nan, 0)
-            continue
-        mean = float(np.mean(sample))
-        if n > 1:
-            half = float(stats.t.ppf(0.975, n - 1) * np.std(sample, ddof=1) / math.sqrt(n))
-        else:
-            half = math.nan
-        out[label] = (mean, half, n)
+        out[label] = (mean, (high - low) / 2, int(np.isfinite(np.asarray(array, np.float64)).sum()))
     return out
 
 
