@@ -46,7 +46,7 @@ def rollout_fn(
 
     With `chunk_size`, the scan runs over `chunk_size` envs at a time (`quadsim_jax.rollout.chunked`).
     """
-    step = env.step_autoreset if autoreset else env.step
+    step = (lambda s, a: env.step_autoreset(s, a)[0]) if autoreset else env.step
     vstep = jax.vmap(lambda s: step(s, pd_policy(s.obs)), in_axes=(axes,), out_axes=axes)
 
     def run(states):
@@ -66,7 +66,7 @@ def rollout_fn(
 
 def single_rollout_fn(env: quadsim_jax.QuadSimEnv, num_steps: int, autoreset: bool = False):
     """state -> state after `num_steps` steps of one env (no vmap) under `pd_policy`, as one `lax.scan`."""
-    step = env.step_autoreset if autoreset else env.step
+    step = (lambda s, a: env.step_autoreset(s, a)[0]) if autoreset else env.step
 
     def run(state):
         return jax.lax.scan(lambda s, _: (step(s, pd_policy(s.obs)), None), state, None, length=num_steps)[0]

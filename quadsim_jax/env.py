@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from quadsim_jax import dynamics
+from quadsim_jax import dynamics, noise
 from quadsim_jax.config import ANGLE_INDEX, PARAM_DEFAULTS, EnvConfig, EnvParams, check_compatible, make_params
 from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
 
@@ -20,10 +20,14 @@ NONFINITE_REWARD = -1.0  # reported for a non-finite step's reward: the floor of
 
 @struct.dataclass
 class EnvState:
-    """One env's state; every field is per env, so a batch is the same pytree with a leading axis."""
+    """One env's state; a batch is the same pytree with a leading axis on every array.
+
+    Nothing is stored twice: a deterministic env keeps no measured state beside `x` (`measured` is None),
+    and an env whose parameters are neither randomised nor given to `reset` keeps none (`params` is None: it
+    steps with the env's own), so `jax.vmap(env.reset)` makes a batch that holds the parameters once.
+    """
 
     x: jax.Array  # (6,) noise-free dynamics state [phi, phidot, theta, thetadot, psi, psidot]
-    x_measured: jax.Array  # (6,) x plus measurement noise (x itself when deterministic)
     obs: jax.Array  # (6,) wrapped tracking error reference - x_measured
     reference: jax.Array  # (6,) reference state; rate references are 0
     torque: jax.Array  # (3,) torque realised over the last step, N m
@@ -33,14 +37,19 @@ class EnvState:
     reward: jax.Array  # () reward of the last step
     terminated: jax.Array  # () bool: a rate left its soft limit, or the state, observation or reward is non-finite
     truncated: jax.Array  # () bool: the episode reached t_end without terminating
-    final_obs: jax.Array  # (6,) observation before an auto-reset replaced it (obs otherwise)
-    params: EnvParams  # physical parameters of this episode (per env under domain randomisation)
     key: jax.Array  # PRNG key for the next random draw
+    measured: jax.Array | None  # (6,) x plus measurement noise; None when the env is deterministic
+    params: EnvParams | None  # this episode's parameters; None when they are the env's own
 
     @property
     def done(self) -> jax.Array:
         """Whether the episode ended at the last step."""
         return self.terminated | self.truncated
+
+    @property
+    def x_measured(self) -> jax.Array:
+        """(6,) the state as measured: `x` plus measurement noise (`x` itself when deterministic)."""
+        return self.x if self.measured is None else self.measured
 
 
 @struct.dataclass
@@ -59,7 +68,7 @@ class QuadSimEnv:
       non-finite reward reads `NONFINITE_REWARD` = -1 (the lowest reward of any state inside the soft limits
       at zero rate reference and torques within `u_limit`; the later original QuadSim code also returns -1
       and ends the episode on a NaN action or a failed integration), non-finite observation entries read 0
-      (in `obs` and `final_obs`); `x` keeps the non-finite state, for diagnosis, until the next reset.
+      (in `obs`); `x` keeps the non-finite state, for diagnosis, until the next reset.
     - truncation: `t_end` reached; never reported as termination.
     - angles: wrapped to [-pi, pi) after every step and at reset (the initial state's and a constant
       reference's angles may be given as any finite value; `make` stores them wrapped).
@@ -79,16 +88,28 @@ class QuadSimEnv:
         return ACTION_SIZE
 
     def reset(self, key: jax.Array, params: EnvParams | None = None) -> EnvState:
-        """Starts an episode from the initial state with a reference drawn as configured."""
-        params = self.params if params is None else params
+        """Starts an episode from the initial state with a reference drawn as configured.
+
+        `params` (default: the env's) are this episode's parameters before randomisation; given ones are
+        carried in the state.
+        """
         key, k_params, k_x0, k_ref, k_obs = jax.random.split(key, 5)
         params = self._draw_params(k_params, params)
-        x = self._initial_state(k_x0, params)
+        x = self._initial_state(k_x0, self.params if params is None else params)
         return self._begin(key, k_ref, k_obs, x, params)
+
+    def params_of(self, state: EnvState) -> EnvParams:
+        """The parameters `state` steps with: its own, or the env's where it carries none.
+
+        The env's own pass an optimisation barrier, so XLA computes with them as with any carried values
+        (no constant folding, no division turned into a multiplication): the numbers do not depend on
+        whether a batch carries its parameters.
+        """
+        return jax.lax.optimization_barrier(self.params) if state.params is None else state.params
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control period with `action` held over the integrator substeps."""
-        cfg, params = self.config, state.params
+        cfg, params = self.config, self.params_of(state)
         action = sanitize_action(_check_action(action))
         if cfg.action_delay:
             queue = jnp.concatenate([state.action_queue[1:], action[None]], axis=0)
@@ -101,8 +122,9 @@ class QuadSimEnv:
 
         key = state.key
         if cfg.stochastic:
-            key, k_process, k_measure = jax.random.split(key, 3)
-            process_noise = _gaussian(k_process, params.process_noise_mean, params.process_noise_var)
+            key, normals = noise.next_key_and_normals(key, 2 * OBS_SIZE)
+            process_noise = _scaled(normals[:OBS_SIZE], params.process_noise_mean, params.process_noise_var)
+            measurement_noise = _scaled(normals[OBS_SIZE:], params.measurement_noise_mean, params.measurement_noise_var)
         else:
             process_noise = None
 
@@ -110,10 +132,10 @@ class QuadSimEnv:
         x = dynamics.join((dynamics.wrap_angle(angles), rates))
         error = tracking_error(state.reference, x)
         if cfg.stochastic:
-            x_measured = self._measure(k_measure, x, params)
-            obs = tracking_error(state.reference, x_measured)
+            measured = x + measurement_noise
+            obs = tracking_error(state.reference, measured)
         else:
-            x_measured, obs = x, error
+            measured, obs = None, error
         step = state.step + 1
         r = reward(error, torque, params)
         terminated = ~(jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(obs)) & jnp.isfinite(r))
@@ -122,7 +144,7 @@ class QuadSimEnv:
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return state.replace(
             x=x,
-            x_measured=x_measured,
+            measured=measured,
             obs=obs,
             torque=torque,
             action_queue=queue,
@@ -131,52 +153,63 @@ class QuadSimEnv:
             reward=jnp.where(jnp.isfinite(r), r, NONFINITE_REWARD),
             terminated=terminated,
             truncated=(step >= cfg.episode_steps) & ~terminated,
-            final_obs=obs,
             key=key,
         )
 
-    def step_autoreset(self, state: EnvState, action: jax.Array, params: EnvParams | None = None) -> EnvState:
-        """`step`, then `autoreset`: a genuinely new episode where this step ended one."""
-        return self.autoreset(self.step(state, action), params)
+    def step_autoreset(
+        self, state: EnvState, action: jax.Array, params: EnvParams | None = None
+    ) -> tuple[EnvState, jax.Array]:
+        """`step`, then `autoreset`; also returns the step's own observation (the last one where it ended one).
+
+        Its signature fits `jax.lax.scan`: the final observations come out stacked.
+        """
+        stepped = self.step(state, action)
+        return self.autoreset(stepped, params), stepped.obs
 
     def autoreset(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
-        """Where `state.done`, the next episode's first state; `final_obs` keeps the last observation.
+        """Where `state.done`, the next episode's first state (a genuinely new one); `state` elsewhere.
 
         Reward and flags stay those of the finished step. The new episode draws a new reference and new
         randomised parameters (from `params`, default the env's) from the state's key; in "persistent"
-        mode the dynamics state carries over unless it left its soft limits. Without randomisation and
-        `params`, it keeps the state's params, so a vmapped batch may share one `EnvParams`.
+        mode the dynamics state carries over unless it left its soft limits. Parameters given to `reset`
+        carry over to the next episode unless `params` or randomisation replace them.
         """
-        fresh = self.next_episode(state, params).replace(
-            reward=state.reward,
-            terminated=state.terminated,
-            truncated=state.truncated,
-            final_obs=state.obs,
+        fresh = self._next_episode(state, params).replace(
+            reward=state.reward, terminated=state.terminated, truncated=state.truncated
         )
-        if params is not None or self.config.randomizes_params:
-            return select(state.done, fresh, state)
-        merged = select(state.done, fresh.replace(params=None), state.replace(params=None))
-        return merged.replace(params=state.params)
+        if fresh.params is None and state.params is not None:
+            fresh = fresh.replace(params=state.params)
+        elif state.params is None and fresh.params is not None:
+            state = state.replace(params=self.params)
+        return select(state.done, fresh, state)
 
     def next_episode(self, state: EnvState, params: EnvParams | None = None) -> EnvState:
-        """The first state of the episode after `state`, honouring `reset_mode`."""
+        """The first state of the episode after `state`, honouring `reset_mode`.
+
+        Its parameters are `params` or the env's (randomised as configured), not those `state` carries; the
+        result carries parameters wherever `state` does.
+        """
+        fresh = self._next_episode(state, params)
+        return fresh.replace(params=self.params) if fresh.params is None and state.params is not None else fresh
+
+    def _next_episode(self, state: EnvState, params: EnvParams | None) -> EnvState:
         if self.config.reset_mode == "fresh":
             return self.reset(state.key, params)
-        params = self.params if params is None else params
         key, k_params, k_x0, k_ref, k_obs = jax.random.split(state.key, 5)
         new_params = self._draw_params(k_params, params)
-        keep = jnp.all(jnp.isfinite(state.x)) & ~exceeds_soft_limits(state.x, state.params)
-        x = jnp.where(keep, state.x, self._initial_state(k_x0, new_params))
-        return self._begin(key, k_ref, k_obs, x, new_params)
+        keep = jnp.all(jnp.isfinite(state.x)) & ~exceeds_soft_limits(state.x, self.params_of(state))
+        fallback = self._initial_state(k_x0, self.params if new_params is None else new_params)
+        return self._begin(key, k_ref, k_obs, jnp.where(keep, state.x, fallback), new_params)
 
     def _begin(self, key, k_ref, k_obs, x, params) -> EnvState:
-        reference = self._draw_reference(k_ref, params)
-        x_measured = self._measure(k_obs, x, params) if self.config.stochastic else x
-        obs = tracking_error(reference, x_measured)
+        """The first state of an episode from `x`; `params` None for the env's own."""
+        own = self.params if params is None else params
+        reference = self._draw_reference(k_ref, own)
+        measured = self._measure(k_obs, x, own) if self.config.stochastic else None
+        obs = tracking_error(reference, x if measured is None else measured)
         dtype = x.dtype
         return EnvState(
             x=x,
-            x_measured=x_measured,
             obs=obs,
             reference=reference,
             torque=jnp.zeros(ACTION_SIZE, dtype),
@@ -186,9 +219,9 @@ class QuadSimEnv:
             reward=jnp.zeros((), dtype),
             terminated=jnp.zeros((), bool),
             truncated=jnp.zeros((), bool),
-            final_obs=obs,
-            params=params,
             key=key,
+            measured=measured,
+            params=params,
         )
 
     def _integrate(self, x, torque, command, process_noise, params):
@@ -243,9 +276,11 @@ class QuadSimEnv:
         return wrap_state_angles(jnp.zeros(OBS_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles))
 
     def _draw_params(self, key, params):
+        """`params` randomised as configured (the env's where None); None if neither given nor randomised."""
         cfg = self.config
         if not cfg.randomizes_params:
             return params
+        params = self.params if params is None else params
         k_inertia, k_motor = jax.random.split(key)
         dtype = params.inertia.dtype
         r_i, r_m = cfg.inertia_randomization, cfg.motor_randomization
@@ -310,7 +345,11 @@ def exceeds_soft_limits(x: jax.Array, params: EnvParams) -> jax.Array:
 
 
 def _gaussian(key, mean, var):
-    return mean + jnp.sqrt(var) * jax.random.normal(key, mean.shape, mean.dtype)
+    return _scaled(jax.random.normal(key, mean.shape, mean.dtype), mean, var)
+
+
+def _scaled(normals, mean, var):
+    return mean + jnp.sqrt(var) * normals.astype(mean.dtype)
 
 
 _CONFIG_FIELDS = {f for f in EnvConfig.__dataclass_fields__}

@@ -58,8 +58,9 @@ def output_slices(fields: tuple[str, ...]) -> dict[str, slice]:
     return {name: slice(int(a), int(b)) for name, a, b in zip(fields, offsets[:-1], offsets[1:])}
 
 
-def env_outputs(state: EnvState, fields: tuple[str, ...]) -> jax.Array:
-    """(..., sum of sizes) float array of the named quantities of a (batched) state, in `fields` order."""
+def env_outputs(state: EnvState, fields: tuple[str, ...], final_obs: jax.Array | None = None) -> jax.Array:
+    """(..., sum of sizes) float array of the named quantities of a (batched) state carrying its params, in
+    `fields` order; `final_obs` (default: the state's own observation) is the step's last observation."""
     dtype = state.obs.dtype
     rotor_speeds = jnp.sqrt(jnp.maximum(_rotor_speeds_squared(state.torque, state.params), 0.0))
     values = {
@@ -67,7 +68,7 @@ def env_outputs(state: EnvState, fields: tuple[str, ...]) -> jax.Array:
         "reward": state.reward[..., None],
         "terminated": state.terminated[..., None].astype(dtype),
         "truncated": state.truncated[..., None].astype(dtype),
-        "final_obs": state.final_obs,
+        "final_obs": state.obs if final_obs is None else final_obs,
         "x": state.x,
         "reference": state.reference,
         "torque": state.torque,
@@ -204,8 +205,9 @@ class BatchedCore:
         self.env = env
         self.fields = fields
         self.slices = output_slices(fields)
-        self.codec = StateCodec(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
-        self.dtype = np.dtype(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.dtype)
+        example = jax.eval_shape(env.reset, jax.random.PRNGKey(0), env.params)
+        self.codec = StateCodec(example)  # params per env: reset options may change them for an episode
+        self.dtype = np.dtype(example.obs.dtype)
 
     def empty(self, num_envs: int) -> jax.Array:
         """A packed buffer of `num_envs` envs to be overwritten by a full reset."""
@@ -214,7 +216,7 @@ class BatchedCore:
     @functools.partial(jax.jit, static_argnums=0)
     def reset(self, words: jax.Array, seeds: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Fresh episodes keyed by `PRNGKey(seed)` where `mask`; the others keep their state."""
-        fresh = jax.vmap(self.env.reset)(jax.vmap(jax.random.PRNGKey)(seeds))
+        fresh = jax.vmap(self.env.reset, in_axes=(0, None))(jax.vmap(jax.random.PRNGKey)(seeds), self.env.params)
         state = select(mask, fresh, self.codec.unpack(words))
         return self._result(state)
 
@@ -261,11 +263,11 @@ class BatchedCore:
     @functools.partial(jax.jit, static_argnums=0)
     def step_autoreset(self, words: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Same-step autoreset (the core's `step_autoreset`): `final_obs` keeps the last observation."""
-        state = jax.vmap(self.env.step_autoreset)(self.codec.unpack(words), actions)
-        return self._result(state)
+        state, final_obs = jax.vmap(self.env.step_autoreset)(self.codec.unpack(words), actions)
+        return self._result(state, final_obs)
 
-    def _result(self, state: EnvState) -> tuple[jax.Array, jax.Array]:
-        return self.codec.pack(state), env_outputs(state, self.fields)
+    def _result(self, state: EnvState, final_obs: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+        return self.codec.pack(state), env_outputs(state, self.fields, final_obs)
 
     @functools.partial(jax.jit, static_argnums=0)
     def state(self, words: jax.Array) -> EnvState:

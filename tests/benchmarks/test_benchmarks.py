@@ -39,19 +39,20 @@ def test_quick_run_writes_results_and_plot(tmp_path):
 
 
 def test_state_bytes_per_env_match_the_fields():
-    env = quadsim_jax.make()
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
     from benchmarks.throughput import state_bytes
 
-    # x, x_measured, obs, reference, final_obs (6 each), torque (3), time, reward as float32; step int32;
-    # two bools; a uint32 key pair; no delayed actions.
-    shared = 4 * (5 * 6 + 3 + 2) + 4 + 2 + 8
-    assert state_bytes(states.replace(params=env.params), 4) == pytest.approx(
-        shared + sum(p.nbytes for p in jax.tree.leaves(env.params)) / 4
-    )
-    # Batched, EnvParams adds inertia 3, six scalars, soft limits 3, input cap 3, tau 1, four noise
-    # moments 6 each, q 6, r 3, initial state 6 and reference 6 floats per env.
-    assert state_bytes(states, 4) == shared + 4 * (3 + 6 + 3 + 3 + 1 + 6 * 4 + 6 + 3 + 6 + 6)
+    env = quadsim_jax.make()
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    # x, obs, reference (6 each), torque (3), time, reward as float32; step int32; two bools; a uint32 key
+    # pair; no delayed actions, no measured state, no params: a plain vmap of reset holds nothing twice.
+    slim = 4 * (3 * 6 + 3 + 2) + 4 + 2 + 8
+    assert state_bytes(jax.vmap(env.reset)(keys), 4) == slim == 106
+    stochastic = quadsim_jax.make(stochastic=True)
+    assert state_bytes(jax.vmap(stochastic.reset)(keys), 4) == slim + 4 * 6
+    # Parameters given to reset are carried per env: inertia 3, six scalars, soft limits 3, input cap 3, tau 1,
+    # four noise moments 6 each, q 6, r 3, initial state 6 and reference 6 floats.
+    carried = jax.vmap(env.reset, in_axes=(0, None))(keys, env.params)
+    assert state_bytes(carried, 4) == slim + 4 * (3 + 6 + 3 + 3 + 1 + 6 * 4 + 6 + 3 + 6 + 6)
 
 
 def test_dopri5_flop_count_by_hand():

@@ -129,7 +129,7 @@ def test_fresh_and_persistent_reset_modes():
         reset_mode="persistent", nonlinear=False, terminate_on_soft_limit=False, initial_state=[0, 34.9, 0, 0, 0, 0]
     )
     state = env.step(env.reset(jax.random.key(0)), jnp.array([1.0, 0, 0]))
-    assert bool(exceeds_soft_limits(state.x, state.params))
+    assert bool(exceeds_soft_limits(state.x, env.params_of(state)))
     np.testing.assert_allclose(np.asarray(env.next_episode(state).x), np.asarray(env.params.initial_state))
 
 
@@ -140,32 +140,36 @@ def test_auto_reset_draws_new_episodes_and_keeps_final_observation():
     references = {tuple(np.asarray(state.reference).round(6))}
     for i in range(1, 16):
         before = state
-        state = step(state, jnp.array([0.2, -0.1, 0.3]))
+        state, final_obs = step(state, jnp.array([0.2, -0.1, 0.3]))
         if i % 5 == 0:
             assert bool(state.truncated) and int(state.step) == 0
-            assert not np.allclose(np.asarray(state.final_obs), np.asarray(state.obs))
+            assert not np.allclose(np.asarray(final_obs), np.asarray(state.obs))
             np.testing.assert_allclose(np.asarray(state.x), 0.0)
             references.add(tuple(np.asarray(state.reference).round(6)))
         else:
             assert int(state.step) == int(before.step) + 1
-            np.testing.assert_array_equal(np.asarray(state.final_obs), np.asarray(state.obs))
+            np.testing.assert_array_equal(np.asarray(final_obs), np.asarray(state.obs))
     assert len(references) == 4
 
 
-def test_auto_reset_keeps_a_shared_params_batch_shared():
+def test_a_plain_vmapped_batch_holds_no_params_and_steps_as_one_carrying_them():
     env = quadsim_jax.make(t_end=0.1)
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 8))
-    axes = jax.tree.map(lambda _: 0, states).replace(params=None)
-    shared = jax.vmap(env.step_autoreset, in_axes=(axes, 0), out_axes=axes)
-    per_env = jax.vmap(env.step_autoreset)
-    a, b = states.replace(params=env.params), states
+    keys = jax.random.split(jax.random.key(1), 8)
+    slim = jax.vmap(env.reset)(keys)
+    assert slim.params is None and slim.measured is None
+    carried = jax.vmap(env.reset, in_axes=(0, None))(keys, env.params)
+    assert carried.params.inertia.shape == (8, 3)
+    step = jax.jit(jax.vmap(lambda s, a: env.step_autoreset(s, a)[0]))
+    a, b = slim, carried
     for _ in range(7):
         actions = jnp.full((8, 3), 0.3)
-        a, b = shared(a, actions), per_env(b, actions)
-    assert a.params.inertia.shape == (3,) and int(a.step[0]) == 2
-    drop = lambda s: s.replace(params=None, key=jax.random.key_data(s.key))  # noqa: E731
-    for x, y in zip(jax.tree.leaves(drop(a)), jax.tree.leaves(drop(b))):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        a, b = step(a, actions), step(b, actions)
+    assert a.params is None and int(a.step[0]) == 2
+    np.testing.assert_array_equal(np.asarray(jax.random.key_data(a.key)), np.asarray(jax.random.key_data(b.key)))
+    np.testing.assert_array_equal(np.asarray(a.step), np.asarray(b.step))
+    # XLA compiles arithmetic on per-env and on shared parameters differently: equal to the last bits.
+    for field in ("x", "obs", "reference", "torque", "reward"):
+        np.testing.assert_allclose(np.asarray(getattr(a, field)), np.asarray(getattr(b, field)), rtol=1e-6, atol=1e-6)
 
 
 def test_domain_randomisation_draws_per_env_parameters_within_ranges():
@@ -175,7 +179,7 @@ def test_domain_randomisation_draws_per_env_parameters_within_ranges():
     assert ratio.min() >= 0.8 and ratio.max() <= 1.2 and ratio.std() > 0.05
     b = np.asarray(states.params.thrust_coeff) / B
     assert b.min() >= 0.9 and b.max() <= 1.1 and len(np.unique(b)) == 256
-    after = jax.vmap(env.step_autoreset)(states.replace(step=states.step + 249), jnp.zeros((256, 3)))
+    after, _ = jax.vmap(env.step_autoreset)(states.replace(step=states.step + 249), jnp.zeros((256, 3)))
     assert not np.allclose(np.asarray(after.params.inertia), np.asarray(states.params.inertia))
 
 

@@ -95,16 +95,17 @@ EXTRA_STEPS = 2  # steps beyond t_end: truncation must hold at exactly episode_s
 def _rollout(env, key, actions):
     """The first state, a trajectory of `step` and one of `step_autoreset` (over the actions twice)."""
 
-    def body(step):
-        def advance(state, action):
-            state = step(state, action)
-            return state, state
+    def advance(state, action):
+        state = env.step(state, action)
+        return state, state
 
-        return advance
+    def advance_autoreset(state, action):
+        state, final_obs = env.step_autoreset(state, action)
+        return state, (state, final_obs)
 
     start = env.reset(key)
-    plain = jax.lax.scan(body(env.step), start, actions)[1]
-    auto = jax.lax.scan(body(env.step_autoreset), start, jnp.concatenate([actions, actions]))[1]
+    plain = jax.lax.scan(advance, start, actions)[1]
+    auto = jax.lax.scan(advance_autoreset, start, jnp.concatenate([actions, actions]))[1]
     return start, plain, auto
 
 
@@ -222,7 +223,7 @@ def test_invariants_hold_over_rollouts_of_valid_configurations(config, params, s
     )
     with np.errstate(over="ignore"):
         actions = jnp.asarray(np.asarray(actions, np.float32))
-    start, traj, auto = jax.device_get(_rollout(env, jax.random.key(seed), actions))
+    start, traj, (auto, auto_final_obs) = jax.device_get(_rollout(env, jax.random.key(seed), actions))
     bound = observation_bound(env).astype(np.float32)  # as the Box spaces state it
     pi = np.float32(np.pi)
 
@@ -251,15 +252,19 @@ def test_invariants_hold_over_rollouts_of_valid_configurations(config, params, s
     # Torques: within +-u_limit. With motor saturation the torques are recomputed from rotor speeds squared: clipped
     # rotors can cross-couple into yaw (up to the rotor envelope 2 k w_max^2), and the round trip through
     # w^2 ~ w_max^2 costs a few float32 ulps of w_max^2 times d b (roll, pitch) or k (yaw).
-    u_limit = np.asarray(jax.vmap(lambda p: p.u_limit)(traj.params), np.float64)
+    params = env.params if traj.params is None else traj.params  # None: the env's own, shared by every step
+    u_limit = np.asarray(env.params.u_limit if traj.params is None else jax.vmap(lambda p: p.u_limit)(params))
+    u_limit = u_limit.astype(np.float64)
     torque = np.abs(np.asarray(traj.torque, np.float64))
+    u_limit = np.broadcast_to(u_limit, torque.shape)
     assert np.all(np.isfinite(torque))
     tol = 1 + 1e-5
     if env.config.motor_saturation:
-        w2_max = np.asarray(traj.params.w_max, np.float64) ** 2
-        k = np.asarray(traj.params.drag_coeff, np.float64)
-        db = np.asarray(traj.params.arm, np.float64) * np.asarray(traj.params.thrust_coeff, np.float64)
+        w2_max = np.asarray(params.w_max, np.float64) ** 2
+        k = np.asarray(params.drag_coeff, np.float64)
+        db = np.asarray(params.arm, np.float64) * np.asarray(params.thrust_coeff, np.float64)
         ulps = 16 * np.finfo(np.float32).eps * w2_max
+        db, ulps = (np.broadcast_to(v, torque.shape[:1]) for v in (db, ulps))
         assert np.all(torque[:, :2] <= u_limit[:, :2] * tol + (db * ulps)[:, None]), (torque, u_limit)
         assert np.all(torque[:, 2] <= 2 * k * w2_max * tol + k * ulps), (torque, 2 * k * w2_max)
     else:
@@ -270,7 +275,7 @@ def test_invariants_hold_over_rollouts_of_valid_configurations(config, params, s
     ended = auto.terminated | auto.truncated
     assert not np.any(auto.terminated & auto.truncated)
     assert np.all(np.isfinite(auto.x)) and np.all((auto.x[:, ::2] >= -pi) & (auto.x[:, ::2] < pi))
-    assert np.all(np.isfinite(auto.obs)) and np.all(np.isfinite(auto.final_obs)) and np.all(np.isfinite(auto.reward))
+    assert np.all(np.isfinite(auto.obs)) and np.all(np.isfinite(auto_final_obs)) and np.all(np.isfinite(auto.reward))
     np.testing.assert_array_equal(auto.step[ended], 0)
     previous = np.concatenate([[0], auto.step[:-1]])
     np.testing.assert_array_equal(auto.truncated, (previous + 1 == steps) & ~auto.terminated)

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy import special
 
 import quadsim_jax
 from tests.paper_reference import U_MAX, PaperQuadSim, wrap
@@ -12,13 +13,17 @@ VARIANTS = [(False, False), (True, False), (False, True), (True, True)]
 
 
 def _noise(key, params):
-    """The env's documented draw order: key, k_process, k_measure = split(state.key, 3)."""
-    _, k_process, k_measure = jax.random.split(key, 3)
-    w = params.process_noise_mean + jnp.sqrt(params.process_noise_var) * jax.random.normal(k_process, (6,), jnp.float64)
-    v = params.measurement_noise_mean + jnp.sqrt(params.measurement_noise_var) * jax.random.normal(
-        k_measure, (6,), jnp.float64
-    )
-    return np.asarray(w), np.asarray(v)
+    """The env's documented draw, restated: the words of `split(state.key, 7)[1:]` (the first is the next key)
+    mapped to uniforms and through erfinv as `jax.random.normal` maps bits; process noise first."""
+    words = np.asarray(jax.random.key_data(jax.random.split(key, 7)[1:])).reshape(-1)
+    unit = ((words >> 9) | np.uint32(0x3F800000)).view(np.float32) - np.float32(1)
+    low = np.nextafter(np.float32(-1), np.float32(0))
+    uniform = np.maximum(low, unit * (np.float32(1) - low) + low)  # in float32, as the draw computes it
+    z = np.sqrt(2.0) * special.erfinv(uniform.astype(np.float64))
+    mean = np.concatenate([params.process_noise_mean, params.measurement_noise_mean])
+    std = np.sqrt(np.concatenate([params.process_noise_var, params.measurement_noise_var]))
+    noise = mean + std * z
+    return noise[:6], noise[6:]
 
 
 @pytest.mark.parametrize("nonlinear, stochastic", VARIANTS, ids=["lin-det", "nonlin-det", "lin-sto", "nonlin-sto"])

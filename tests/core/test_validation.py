@@ -321,10 +321,11 @@ def test_non_finite_state_terminates_with_finite_reward_and_observation(bad):
     after = jax.jit(env.step)(state, jnp.zeros(3))
     assert bool(after.terminated) and not bool(after.truncated)
     assert float(after.reward) == -1.0
-    assert np.all(np.isfinite(np.asarray(after.obs))) and np.all(np.isfinite(np.asarray(after.final_obs)))
+    assert np.all(np.isfinite(np.asarray(after.obs)))
     assert not np.all(np.isfinite(np.asarray(after.x)))  # kept for diagnosis
     # An auto-reset starts afresh from the initial state.
-    fresh = jax.jit(env.step_autoreset)(state, jnp.zeros(3))
+    fresh, final_obs = jax.jit(env.step_autoreset)(state, jnp.zeros(3))
+    assert np.all(np.isfinite(np.asarray(final_obs)))
     assert bool(fresh.terminated) and np.all(np.isfinite(np.asarray(fresh.x))) and int(fresh.step) == 0
 
 
