@@ -8,7 +8,9 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
+from jax.sharding import Mesh, PartitionSpec
 
 from quadsim_jax.env import EnvState, QuadSimEnv
 
@@ -93,25 +95,81 @@ def rollout(
     return trajectory, final
 
 
-@functools.partial(jax.jit, static_argnames=("policy", "num_envs", "num_steps", "chunk_size"))
+CPU_CHUNK_SIZE = 4096  # envs per chunk on a CPU device: a chunk's state stays in a core's L2 cache
+_STATIC = ("policy", "num_envs", "num_steps", "chunk_size")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
 def batched_rollout(
     env: QuadSimEnv,
     policy: Policy,
     key: jax.Array,
     num_envs: int,
     num_steps: int | None = None,
-    chunk_size: int | None = None,
+    chunk_size: int | str | None = "auto",
 ) -> tuple[Trajectory, EnvState]:
-    """`rollout` over `num_envs` independent envs, one key each, in a single jitted call.
+    """`rollout` over `num_envs` independent envs, one key each (`split(key, num_envs)`), in one jitted call.
 
-    With `chunk_size`, the envs run `chunk_size` at a time (`lax.map`), each chunk's whole rollout before the
-    next: on a CPU, a chunk of a few thousand envs keeps its arrays in cache. Same results either way.
+    The envs are split over all local devices (`shard_map`), and on a CPU each device runs them
+    `chunk_size` at a time (`lax.map`), each chunk's whole rollout before the next ("auto": `CPU_CHUNK_SIZE`
+    on a CPU, no chunks elsewhere; None: no chunks). Same results either way, to float rounding.
     """
+    return _over_envs(lambda k: rollout(env, policy, k, num_steps), key, num_envs, chunk_size)
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def batched_returns(
+    env: QuadSimEnv,
+    policy: Policy,
+    key: jax.Array,
+    num_envs: int,
+    num_steps: int | None = None,
+    chunk_size: int | str | None = "auto",
+) -> tuple[jax.Array, EnvState]:
+    """(num_envs,) total rewards (up to each env's first termination) and final states, without recording
+    the history: `batched_rollout`'s envs, devices and chunks, for evaluation and throughput."""
+
+    def one(k):
+        num = env.config.episode_steps if num_steps is None else num_steps
+        k_env, k_policy = jax.random.split(k)
+        state, pstate = env.reset(k_env), policy.init(k_policy)
+
+        def body(carry, _):
+            s, ps, total, alive = carry
+            action, ps = policy.apply(ps, s.obs)
+            s = env.step(s, action)
+            return (s, ps, total + jnp.where(alive, s.reward, 0.0), alive & ~s.terminated), None
+
+        start = (state, pstate, jnp.zeros((), state.reward.dtype), jnp.ones((), bool))
+        final, _, total, _ = jax.lax.scan(body, start, None, length=num)[0]
+        return total, final
+
+    return _over_envs(one, key, num_envs, chunk_size)
+
+
+def _over_envs(one: Callable[[jax.Array], Any], key: jax.Array, num_envs: int, chunk_size) -> Any:
+    """`vmap(one)` over `split(key, num_envs)`, sharded over the local devices and chunked per device."""
+    devices = jax.local_devices()
+    if chunk_size == "auto":
+        chunk_size = CPU_CHUNK_SIZE if devices[0].platform == "cpu" else None
+    elif chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ValueError(f'chunk_size must be a positive int, None or "auto"; got {chunk_size!r}')
+    batch = jax.vmap(one)
+
+    def local(keys):
+        n = keys.shape[0]
+        return batch(keys) if chunk_size is None or chunk_size >= n else chunked(batch, keys, chunk_size)
+
     keys = jax.random.split(key, num_envs)
-    batch = jax.vmap(lambda k: rollout(env, policy, k, num_steps))
-    if chunk_size is None or chunk_size >= num_envs:
-        return batch(keys)
-    return chunked(batch, keys, chunk_size)
+    if len(devices) == 1:
+        return local(keys)
+    padded = -num_envs % len(devices)  # every device gets as many envs; the padding is dropped after
+    keys = jnp.concatenate([keys, keys[:padded]]) if padded else keys
+    mesh = Mesh(np.array(devices), ("envs",))
+    spec = PartitionSpec("envs")
+    # No collectives: each device's envs are independent (check_vma off: constants in the loop carries).
+    out = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(keys)
+    return jax.tree.map(lambda x: x[:num_envs], out) if padded else out
 
 
 def chunked(fn: Callable[[Any], Any], xs: Any, chunk_size: int) -> Any:

@@ -2,7 +2,9 @@
 
 import pathlib
 import re
+import textwrap
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -14,8 +16,25 @@ def test_api_snippet_runs_and_its_pd_controller_reduces_the_error():
     api = next(block for block in blocks if "quadsim_jax.make(" in block)
     namespace: dict = {}
     exec(compile(api, str(README), "exec"), namespace)
-    assert namespace["rewards"].shape == (250, 4096)
+    assert namespace["rewards"].shape == (250, 4096) and namespace["returns"].shape == (4096,)
+    # the batched API runs the hand-written scan's episodes from the reset keys `rollout` derives (its first split)
+    env, run = namespace["env"], namespace["run"]
+    reset_keys = jax.vmap(lambda k: jax.random.split(k)[0])(jax.random.split(jax.random.key(1), 4096))
+    by_hand = run(jax.vmap(env.reset)(reset_keys))[1].sum(0)
+    np.testing.assert_allclose(np.asarray(namespace["returns"]), np.asarray(by_hand), rtol=1e-4, atol=1e-4)
     start = float(jnp.abs(namespace["states"].obs[:, ::2]).mean())
     end = float(jnp.abs(namespace["final"].obs[:, ::2]).mean())
     assert end < 0.1 * start, (start, end)  # the batch example is negative feedback
     assert np.isfinite(float(namespace["trajectory"].total_reward))
+
+
+def test_every_other_python_snippet_runs_as_written():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    others = [textwrap.dedent(block) for block in blocks if "quadsim_jax.make(" not in block]
+    assert others
+    for block in others:
+        namespace: dict = {}
+        exec(compile(block, str(README), "exec"), namespace)
+        if "venv" in namespace:  # the SB3 worker-process example
+            assert namespace["venv"].num_envs == 4 and namespace["venv"].reset().shape == (4, 6)
+            namespace["venv"].close()
