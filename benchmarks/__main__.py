@@ -8,7 +8,7 @@ import pathlib
 import time
 from typing import Any
 
-PARTS = ("throughput", "roofline", "paper_baseline", "sharding", "adapters", "training")
+PARTS = ("goals", "throughput", "roofline", "paper_baseline", "sharding", "adapters", "training")
 # The paper-style peers: (result key, speed-up key, `vectorized`, label); the first calls solve_ivp as the
 # original QuadSim code does, the second is the leaner scalar-field restatement.
 PEERS = (
@@ -19,7 +19,7 @@ PEERS = (
 
 def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
     """Runs the selected parts in this process (sharding and training in subprocesses); returns the results."""
-    from benchmarks import paper_baseline, roofline, sharding, throughput, training
+    from benchmarks import goals, paper_baseline, roofline, sharding, throughput, training
     from benchmarks.machine_info import machine
     from quadsim_jax.config import EnvConfig
 
@@ -28,6 +28,8 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
         "machine": machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    if "goals" not in skip:  # first, on a machine not yet warmed by the other parts
+        results["goals"] = goals.run(quick=quick, log=log)
     if "paper_baseline" not in skip:
         for key, _, vectorized, label in PEERS:
             results[key] = paper_baseline.measure(50 if quick else 500, vectorized=vectorized)

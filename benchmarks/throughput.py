@@ -31,12 +31,15 @@ def pd_policy(obs: jax.Array) -> jax.Array:
 
 
 def batched_states(env: quadsim_jax.QuadSimEnv, key: jax.Array, batch: int, shared_params: bool):
-    """A batch of reset states and the matching vmap axes (params unbatched when `shared_params`)."""
-    states = jax.vmap(env.reset)(jax.random.split(key, batch))
-    axes = jax.tree.map(lambda _: 0, states)
+    """A batch of reset states and the matching vmap axes: `vmap(env.reset)` as a user writes it (the env's
+    params held once, outside the state) when `shared_params`, else params carried per env (as brax training
+    and the adapters hold them)."""
+    keys = jax.random.split(key, batch)
     if shared_params:
-        states, axes = states.replace(params=env.params), axes.replace(params=None)
-    return states, axes
+        states = jax.vmap(env.reset)(keys)
+    else:
+        states = jax.vmap(env.reset, in_axes=(0, None))(keys, env.params)
+    return states, jax.tree.map(lambda _: 0, states)
 
 
 def rollout_fn(
@@ -54,14 +57,7 @@ def rollout_fn(
 
     if chunk_size is None:
         return run
-    if axes.params is not None:
-        return lambda states: chunked(run, states, chunk_size)
-
-    def run_shared(states):
-        per_env = lambda s: run(s.replace(params=states.params)).replace(params=None)  # noqa: E731
-        return chunked(per_env, states.replace(params=None), chunk_size).replace(params=states.params)
-
-    return run_shared
+    return lambda states: chunked(run, states, chunk_size)
 
 
 def single_rollout_fn(env: quadsim_jax.QuadSimEnv, num_steps: int, autoreset: bool = False):

@@ -27,6 +27,16 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     }
     assert all(r["steps_per_s"] > 0 and r["compile_s"] > 0 and r["finite_fraction"] == 1.0 for r in rows)
     assert results["paper_baseline"]["vectorized"] and not results["paper_baseline_lean"]["vectorized"]
+    goals = results["goals"]["goals"]
+    assert set(goals) == {
+        "plain_vmap_131072",
+        "batched_api_best",
+        "stochastic_slowdown_16384",
+        "speedup_vs_paper",
+        "speedup_vs_paper_lean",
+    }
+    assert all(g["measured"] > 0 and isinstance(g["met"], bool) for g in goals.values())
+    assert [r["devices"] for r in results["goals"]["batched_api"]] == [results["machine"]["cpu_count"]] * 2
     assert results["paper_baseline_lean"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
     assert results["speedup_vs_paper"]["best_sharded"] > 0 and results["speedup_vs_paper_lean"]["one_env"] > 0
     sharded = results["sharding"]["rows"]
@@ -108,3 +118,5 @@ def test_gpu_sweep_refuses_without_gpu_and_runs_when_allowed(tmp_path):
     gpu_sweep.main(["--quick", "--allow-cpu", "--out", str(tmp_path)])
     results = json.loads((tmp_path / "gpu_results.json").read_text())
     assert results["device_kind"] == jax.devices()[0].device_kind and results["rows"]
+    assert {r["variant"] for r in results["rows"]} == {"nonlinear-deterministic", "nonlinear-stochastic"}
+    assert results["batched_api"][0]["batch"] == 32 and results["best_steps_per_s"] > 0
