@@ -29,7 +29,7 @@ ALGORITHMS = ("ppo", "sac", "apg")
 _NETWORK_MODULES = {
     "ppo": "quadsim_jax.agents.networks",
     "sac": "brax.training.agents.sac.networks",
-    "apg": "brax.training.agents.apg.networks",
+    "apg": "quadsim_jax.agents.networks",
 }
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
 

@@ -1,4 +1,4 @@
-"""brax PPO networks with two structural options for the policy (the value network stays brax's MLP).
+"""brax PPO and APG networks with structural options for the policy (PPO's value network stays brax's MLP).
 
 - `odd_policy`: `policy(-obs) = -policy(obs)`. The attitude error dynamics are odd (the linear model
   exactly; the nonlinear one's gyroscopic coupling is second order in the rates), so the ideal controller
@@ -12,7 +12,8 @@
 - `anchored_policy`: the action mean minus its value at zero error, `m(obs) - m(0)`: no offset either, at
   one extra network row per batch instead of twice the work, but not odd.
 
-All are off by default here (brax's networks); `python -m train ppo` turns on the first two (see `--help`).
+All are off by default here (brax's networks); `python -m train ppo` and `apg` turn on the first two (see
+`--help`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from quadsim_jax import _brax_compat
 # isort: split
 from brax.training import networks as _networks
 from brax.training import types as _types
+from brax.training.agents.apg import networks as _apg_networks
 from brax.training.agents.ppo import networks as _ppo_networks
 
 AXES = 3
@@ -75,20 +77,51 @@ def make_ppo_networks(
 ):
     """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked."""
     base = _ppo_networks.make_ppo_networks(observation_size, action_size, **kwargs)
-    policy = base.policy_network
-    if per_axis_policy:
+    normal = kwargs.get("distribution_type", "tanh_normal") == "normal"
+    if per_axis_policy and normal and kwargs.get("noise_std_type") != "log":
+        raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
+    policy = _structured(
+        base.policy_network, observation_size, action_size, odd_policy, per_axis_policy, anchored_policy, **kwargs
+    )
+    return base.replace(policy_network=policy)
+
+
+def make_apg_networks(
+    observation_size: int,
+    action_size: int,
+    odd_policy: bool = False,
+    per_axis_policy: bool = False,
+    anchored_policy: bool = False,
+    **kwargs: Any,
+):
+    """brax's `make_apg_networks`, with the policy made odd, per-axis and/or anchored as asked."""
+    base = _apg_networks.make_apg_networks(observation_size, action_size, **kwargs)
+    policy = _structured(
+        base.policy_network,
+        observation_size,
+        action_size,
+        odd_policy,
+        per_axis_policy,
+        anchored_policy,
+        preprocess_observations_fn=kwargs.get("preprocess_observations_fn", _types.identity_observation_preprocessor),
+        policy_hidden_layer_sizes=kwargs.get("hidden_layer_sizes", (32,) * 4),
+        activation=kwargs.get("activation", linen.elu),
+    )
+    return base.replace(policy_network=policy)
+
+
+def _structured(policy, observation_size, action_size, odd, per_axis, anchored, **per_axis_kwargs):
+    if per_axis:
         if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
             raise ValueError(
                 f"per_axis_policy needs 6 observations and 3 actions; got {observation_size}, {action_size}"
             )
-        if kwargs.get("distribution_type", "tanh_normal") == "normal" and kwargs.get("noise_std_type") != "log":
-            raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
-        policy = _per_axis_policy(_flat_size(observation_size), **kwargs)
-    if odd_policy:
+        policy = _per_axis_policy(_flat_size(observation_size), **per_axis_kwargs)
+    if odd:
         policy = _odd(policy, action_size)
-    if anchored_policy:
+    if anchored:
         policy = _anchored(policy, action_size, _flat_size(observation_size))
-    return base.replace(policy_network=policy)
+    return policy
 
 
 def _flat_size(observation_size) -> int:
@@ -146,6 +179,8 @@ def _anchored(policy, action_size: int, observation_size: int):
     return _networks.FeedForwardNetwork(init=policy.init, apply=apply)
 
 
-_brax_compat.with_keyword_signature(
-    make_ppo_networks, _ppo_networks.make_ppo_networks, odd_policy=False, per_axis_policy=False, anchored_policy=False
-)
+for _factory, _base in (
+    (make_ppo_networks, _ppo_networks.make_ppo_networks),
+    (make_apg_networks, _apg_networks.make_apg_networks),
+):
+    _brax_compat.with_keyword_signature(_factory, _base, odd_policy=False, per_axis_policy=False, anchored_policy=False)

@@ -108,3 +108,23 @@ def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
     expected = np.tanh(_loc(nets.policy_network.apply(normaliser, params[1], obs)))
     np.testing.assert_allclose(np.asarray(act(obs)), expected, atol=1e-6)
     np.testing.assert_allclose(np.asarray(act(-obs)), -expected, atol=1e-6)
+
+
+def test_apg_policy_takes_the_same_options_and_round_trips(tmp_path):
+    options = {"odd_policy": True, "per_axis_policy": True}
+    nets = checkpoint.network_factory("apg", hidden_layer_sizes=(16, 16), **options)(
+        6, 3, preprocess_observations_fn=running_statistics.normalize
+    )
+    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
+    normaliser = running_statistics.update(normaliser, 0.5 + jax.random.normal(jax.random.PRNGKey(4), (256, 6)))
+    params = (normaliser, nets.policy_network.init(jax.random.PRNGKey(5)))
+    obs = jax.random.normal(jax.random.PRNGKey(7), (16, 6))
+    out = nets.policy_network.apply(normaliser, params[1], obs)
+    np.testing.assert_allclose(_loc(nets.policy_network.apply(normaliser, params[1], -obs)), -_loc(out), atol=1e-6)
+    moved = _loc(nets.policy_network.apply(normaliser, params[1], obs.at[:, 0].add(1.0)))
+    np.testing.assert_allclose(moved[:, 1:], _loc(out)[:, 1:], atol=1e-6)  # phi's error moves phi's action only
+    folder = checkpoint.save(tmp_path, 3, params, "apg", {"hidden_layer_sizes": (16, 16), **options}, True, 6, 3)
+    assert checkpoint.load_config(folder)["network_factory_kwargs"]["odd_policy"] is True
+    policy = checkpoint.load_policy(folder)
+    act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
+    np.testing.assert_allclose(np.asarray(act(obs)), np.tanh(_loc(out)), atol=1e-6)
