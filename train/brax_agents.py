@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
-import shutil
+import tempfile
 import time
 from typing import Any, NamedTuple
 
@@ -20,7 +20,7 @@ from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint, ppo
 from quadsim_jax.env import make
 from quadsim_jax.evaluation import figures
-from train import brax_flags
+from train import brax_flags, distributed
 from train.cli import UsageError, jsonable, run_folder, run_main
 from train.run_log import RunLog, ci95_from_std, eval_summary
 
@@ -37,7 +37,8 @@ class Progress:
     ):
         self.algo, self.seeds, self.total, self.log = algo, seeds, total_steps, log
         self.eval_episodes = eval_episodes
-        self.label = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}..{seeds[-1]}"
+        consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+        self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive and len(seeds) > 2 else ",".join(map(str, seeds))
         self.steps_per_unit = steps_per_unit
         self.start = time.perf_counter()
         self.first: float | None = None
@@ -131,8 +132,9 @@ def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
     return out
 
 
-def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, log: RunLog, out: pathlib.Path):
-    """One seed with brax's own SAC or APG trainer; SAC's best params come from brax's per-eval checkpoints."""
+def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, log: RunLog):
+    """One seed with brax's own SAC or APG trainer; SAC's best params come from brax's per-eval checkpoints
+    (kept in a temporary folder)."""
     import importlib
 
     hyper = config["hyperparameters"]
@@ -146,29 +148,28 @@ def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, lo
     extra: dict[str, Any] = {}
     if config["resume"] is not None:
         extra["restore_checkpoint_path"] = str(checkpoint.resolve(config["resume"]))
-    steps_dir = out / "checkpoint" / f"seed{seed}" / "brax-steps"
-    if algo == "sac":
-        extra["checkpoint_logdir"] = str(steps_dir)
-    start = time.perf_counter()
-    _, params, _ = module.train(
-        environment=env,
-        eval_env=validation,
-        wrap_env_fn=wrap_for_training,
-        network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
-        progress_fn=progress.brax,
-        seed=seed,
-        **kwargs,
-        **extra,
-    )
-    wall = time.perf_counter() - start
     best = best_step = None
-    if algo == "sac":
+    with tempfile.TemporaryDirectory(prefix=f"quadsim-{algo}-seed{seed}-") as scratch:
+        steps_dir = pathlib.Path(scratch)
+        if algo == "sac":
+            extra["checkpoint_logdir"] = str(steps_dir)
+        start = time.perf_counter()
+        _, params, _ = module.train(
+            environment=env,
+            eval_env=validation,
+            wrap_env_fn=wrap_for_training,
+            network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
+            progress_fn=progress.brax,
+            seed=seed,
+            **kwargs,
+            **extra,
+        )
+        wall = time.perf_counter() - start
         saved = {int(p.name): p for p in steps_dir.glob("[0-9]" * 12)}
         scored = [(h["eval_mean"], h["env_steps"]) for h in progress.history if h["env_steps"] in saved]
         if scored:
             best_step = max(scored)[1]
             best = tuple(brax_checkpoint.load(saved[best_step]))
-        shutil.rmtree(steps_dir, ignore_errors=True)
     return SeedRun(params, best, best_step, progress.history, wall)
 
 
@@ -204,8 +205,36 @@ def validation_env(env_settings: dict[str, Any]) -> BraxQuadSimEnv:
     return BraxQuadSimEnv(make(**{**settings, "terminate_on_soft_limit": True}))
 
 
-def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any]:
-    """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder."""
+def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[int], out: pathlib.Path):
+    """This process's share of `seeds` trained, then every process's gathered: on process 0 the runs in seed
+    order, the process of each, and the training log of them all; None on the other processes."""
+    mine = distributed.share(seeds)
+    log = RunLog(out if distributed.is_main() else None)
+    if not mine:
+        runs = []
+    elif algo == "ppo":
+        runs = train_ppo(config, env, validation, mine, log)
+    else:
+        runs = [train_brax(algo, config, seed, env, validation, log) for seed in mine]
+    process = distributed.process_index()
+    gathered = distributed.gather([(seed, process, run) for seed, run in zip(mine, jax.device_get(runs))])
+    if gathered is None:
+        print(f"  [{algo}] trained seed(s) {', '.join(map(str, mine)) or 'none'}; process 0 writes the results")
+        return None
+    by_seed = {seed: (process, run) for part in gathered for seed, process, run in part}
+    for seed in seeds:
+        if seed not in mine:  # trained elsewhere: its progress joins the log now
+            for entry in by_seed[seed][1].history:
+                log.add(seed, entry)
+    log.close()
+    return [by_seed[seed][1] for seed in seeds], [by_seed[seed][0] for seed in seeds]
+
+
+def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any] | None:
+    """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder.
+
+    In a multi-process run each process trains its share of the seeds; process 0 writes everything and returns
+    the summary, the others write nothing and return None."""
     hyper = config["hyperparameters"]
     env = BraxQuadSimEnv(make(**config["env"]))
     validation = validation_env(config["env"])
@@ -214,7 +243,7 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
     episodes = hyper["num_eval_envs"]
     print(
         f"{algo.upper()} on QuadSim: {hyper['num_timesteps']:,d} env steps x {len(seeds)} seed(s), "
-        f"{config['devices']} device(s), results in {out}",
+        f"{config['devices']} device(s){distributed.describe(seeds)}, results in {out}",
         flush=True,
     )
     print(
@@ -224,12 +253,10 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
         flush=True,
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
-    log = RunLog(out)
-    if algo == "ppo":
-        runs = train_ppo(config, env, validation, seeds, log)
-    else:
-        runs = [train_brax(algo, config, seed, env, validation, log, out) for seed in seeds]
-    log.close()
+    trained = train_seeds(algo, config, env, validation, seeds, out)
+    if trained is None:
+        return None
+    runs, processes = trained
     kwargs = factory_kwargs(algo, hyper)
     policies: dict[str, list] = {"final": [], "best": []}
     folders: dict[str, list[str]] = {"final": [], "best": []}
@@ -258,6 +285,7 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
     }
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
+        "train_process": processes,
         "checkpoints": folders["final"],
         "best_checkpoints": folders["best"],
         "best_steps": [run.best_step for run in runs],
@@ -331,18 +359,25 @@ def main(command: str, argv: list[str]) -> int:
 
 def _main(command: str, argv: list[str]) -> int:
     args = brax_flags.build_parser(command).parse_args(argv)
+    with distributed.session(args):  # before anything starts JAX
+        return _run(command, args)
+
+
+def _run(command: str, args) -> int:
     config = brax_flags.resolve(command, args, jax.local_device_count())
+    config["processes"] = distributed.process_count()
     if config["resume"] is not None:
         try:
             checkpoint.resolve(config["resume"])
         except ValueError as error:
             raise UsageError(f"--resume: {error}") from None
-    out = run_folder(args.out, command)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config, indent=2))
+    out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
+    if distributed.is_main():
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(config, indent=2))
     if config["compilation_cache"]:
         jax.config.update("jax_compilation_cache_dir", config["compilation_cache"])
     start = time.perf_counter()
-    train_and_evaluate(command, config, out)
-    print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
+    if train_and_evaluate(command, config, out) is not None:
+        print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
     return 0

@@ -10,6 +10,7 @@ from typing import Any
 from quadsim_jax.agents.ppo_config import LR_SCHEDULES, PPOConfig
 from quadsim_jax.config import INTEGRATORS, PARAM_DEFAULTS, REFERENCE_MODES, RESET_MODES, EnvConfig
 from quadsim_jax.env import make
+from train import distributed
 from train.cli import HelpFormatter, Parser, UsageError, versions
 
 ALGORITHMS = ("ppo", "sac", "apg")
@@ -17,10 +18,12 @@ ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
 
 # Termination carries no penalty and every reward is negative, so a soft-limit termination would teach the
-# agent to spin up and end its episodes early: training envs run their full time instead.
+# agent to spin up and end its episodes early: training envs run their full time instead. PPO and SAC train on
+# the paper's 5 s episodes, the length of its test and of the validation battery (which takes the training
+# env's t_end); APG trains on 2 s episodes, and its validation battery runs 2 s episodes too.
 TRAIN_ENV: dict[str, dict[str, Any]] = {
     "ppo": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 5.0},
-    "sac": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 2.0},
+    "sac": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 5.0},
     "apg": {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 2.0},
 }
 
@@ -82,14 +85,18 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
     },
     "apg": {
-        "num_timesteps": (1_000_000, "env steps to train for"),
+        "num_timesteps": (300_000, "env steps to train for"),
         "num_envs": (64, "parallel training envs (split across local devices)"),
+        "learning_rate": (3e-3, "Adam learning rate"),
         "activation": ("elu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
         "horizon_length": (32, "steps differentiated through per update"),
-        "max_gradient_norm": (1.0, "global gradient-norm clip"),
+        "max_gradient_norm": (0.3, "global gradient-norm clip"),
         "use_schedule": (True, "exponentially decaying learning rate"),
         "schedule_decay": (0.997, "learning-rate decay per update"),
-        "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes"),
+        "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes (per axis: a law of two errors)"),
+        "odd_policy": PPO_NETWORK["odd_policy"],
+        "per_axis_policy": PPO_NETWORK["per_axis_policy"],
+        "anchored_policy": PPO_NETWORK["anchored_policy"],
     },
 }
 NETWORK_FLAGS = {
@@ -134,6 +141,7 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
         default=default_compilation_cache(),
         help="folder of JAX's persistent compilation cache ('' turns it off): a rerun skips most compilation",
     )
+    distributed.add_flags(parser)
     hyper = parser.add_argument_group(f"{algo} hyperparameters")
     for name, (default, help_text) in hyperparameter_flags(algo).items():
         _add_flag(hyper, name, default, help_text)
@@ -221,13 +229,10 @@ def ppo_config(hyper: dict[str, Any]) -> PPOConfig:
 def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     """Keyword arguments of the network factory for `algo`, the activation as its name."""
     kwargs: dict[str, Any] = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
+    if algo in ("ppo", "apg"):
+        kwargs.update({name: hyper[name] for name in ("odd_policy", "per_axis_policy", "anchored_policy")})
     if algo == "ppo":
-        kwargs.update(
-            distribution_type=hyper["distribution"],
-            odd_policy=hyper["odd_policy"],
-            per_axis_policy=hyper["per_axis_policy"],
-            anchored_policy=hyper["anchored_policy"],
-        )
+        kwargs.update(distribution_type=hyper["distribution"])
         if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
             kwargs.update(noise_std_type="log", init_noise_std=hyper["init_noise_std"])
     return {**kwargs, "activation": hyper["activation"]}

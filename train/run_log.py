@@ -29,16 +29,18 @@ def ci95_from_std(std: float, n: int) -> float:
 
 
 class RunLog:
-    """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files."""
+    """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files
+    (with `out=None`, a process that writes no outputs, it only keeps the rows)."""
 
-    def __init__(self, out: pathlib.Path):
-        from tensorboardX import SummaryWriter
-
-        self.path = out / "training_log.csv"
+    def __init__(self, out: pathlib.Path | None):
         self.rows: list[dict[str, Any]] = []
-        self._board = out / "tensorboard"
-        self._writers: dict[tuple[str, int], SummaryWriter] = {}
-        self._writer_type = SummaryWriter
+        self._writers: dict[tuple[str, int], Any] = {}
+        self.path = None if out is None else out / "training_log.csv"
+        if out is not None:
+            from tensorboardX import SummaryWriter
+
+            self._board = out / "tensorboard"
+            self._writer_type = SummaryWriter
 
     def add(self, seed: int, entry: dict[str, Any], agent: str = "") -> None:
         """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*);
@@ -56,6 +58,8 @@ class RunLog:
         }
         row.update({k: float(v) for k, v in entry.items() if k.startswith("training/") and np.size(v) == 1})
         self.rows.append(row)
+        if self.path is None:
+            return
         writer = self._writers.get((agent, seed))
         if writer is None:
             folder = self._board / agent / f"seed{seed}" if agent else self._board / f"seed{seed}"

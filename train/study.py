@@ -11,6 +11,10 @@ the interquartile mean with a percentile-bootstrap CI), the robust battery's tot
 seeds for learned agents, over episodes for classical ones) and the probability that it beats LQR on the paired
 battery (with a bootstrap CI over the pairs). `study.md`: Table 3 with intervals beside the paper's own rows.
 `study.png`: the per-seed rewards and the step responses with their CI bands.
+
+Over the processes of a `jax.distributed` run (`--coordinator`, `--num-processes`, `--process-id`; see
+`train.distributed`) each process trains its share of every algorithm's seeds; process 0 gathers them,
+evaluates every agent and alone writes the study.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from quadsim_jax.agents import checkpoint
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.metrics import METRICS
-from train import brax_agents, brax_flags, study_report
+from train import brax_agents, brax_flags, distributed, study_report
 from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
@@ -60,6 +64,7 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
         metavar="ALGO=FLAGS",
         help="flags for one algorithm's trainer, as `python -m train ALGO` takes them (repeatable)",
     )
+    distributed.add_flags(parser)
     return parser
 
 
@@ -80,16 +85,32 @@ class Clock:
         self.done += 1
 
 
-def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[str, Any]:
-    """`python -m train <algo>` for every seed into `folder`; its metrics.json (reused if already there)."""
-    if (folder / "metrics.json").is_file():
-        return json.loads((folder / "metrics.json").read_text())
+def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[str, Any] | None:
+    """`python -m train <algo>` for every seed into `folder`; its metrics.json (reused if already there).
+
+    Every process trains its share; process 0 (which alone decides whether to reuse) returns the metrics, the
+    other processes None."""
+    if distributed.broadcast((folder / "metrics.json").is_file()):
+        return json.loads((folder / "metrics.json").read_text()) if distributed.is_main() else None
     argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder), *flags]
     config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "config.json").write_text(json.dumps(config, indent=2))
-    brax_agents.train_and_evaluate(algo, config, folder)
+    config["processes"] = distributed.process_count()
+    if distributed.is_main():
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "config.json").write_text(json.dumps(config, indent=2))
+    if brax_agents.train_and_evaluate(algo, config, folder) is None:
+        return None
     return json.loads((folder / "metrics.json").read_text())
+
+
+def train_seconds(algo: str, metrics: dict[str, Any]) -> float:
+    """Wall time of the training: per process, PPO's seeds at once (the longest) and SAC's and APG's one after
+    another (their sum); the slowest process."""
+    walls = metrics["train_wall_s"]
+    per_process: dict[int, list[float]] = {}
+    for process, wall in zip(metrics.get("train_process", [0] * len(walls)), walls):
+        per_process.setdefault(process, []).append(wall)
+    return float(max(max(w) if algo == "ppo" else sum(w) for w in per_process.values()))
 
 
 def battery(name: str, policies: list, args, folder: pathlib.Path) -> dict[str, Any]:
@@ -147,6 +168,11 @@ def main(command: str = "study", argv: list[str] | None = None) -> int:
 
 def _main(command: str, argv: list[str] | None) -> int:
     args = build_parser(command).parse_args(argv)
+    with distributed.session(args):  # before anything starts JAX
+        return _run(command, args)
+
+
+def _run(command: str, args) -> int:
     algos = split_list(args.algos)
     controllers = split_list(args.controllers)
     if any(a not in brax_flags.ALGORITHMS for a in algos):
@@ -167,9 +193,17 @@ def _main(command: str, argv: list[str] | None) -> int:
         brax_flags.resolve(
             algo, brax_flags.build_parser(algo).parse_args(["--seeds", str(args.seeds), *flags[algo]]), 1
         )
-    out = run_folder(args.out, command)
-    out.mkdir(parents=True, exist_ok=True)
+    out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
     names = list(dict.fromkeys([BASELINE, *controllers]))
+    if not distributed.is_main():  # trains its share of every algorithm's seeds; process 0 does the rest
+        clock, seeds = Clock(len(algos)), [args.seed + i for i in range(args.seeds)]
+        for algo in algos:
+            clock.say(f"training {algo}{distributed.describe(seeds)}")
+            train_algo(algo, args, flags[algo], out / algo)
+            clock.tick()
+        clock.say("done; process 0 evaluates the agents and writes the study")
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
     clock = Clock(2 * len(algos) + len(names))
     classical = {}
     for name in names:
@@ -180,7 +214,7 @@ def _main(command: str, argv: list[str] | None) -> int:
     for algo in algos:
         clock.say(f"training {algo} ({args.seeds} seeds)")
         metrics = train_algo(algo, args, flags[algo], out / algo)
-        seconds[algo] = float(max(metrics["train_wall_s"]) if algo == "ppo" else sum(metrics["train_wall_s"]))
+        seconds[algo] = train_seconds(algo, metrics)
         clock.tick()
         clock.say(f"evaluating {algo}'s {args.seeds} final policies")
         policies = [checkpoint.load_policy(folder) for folder in metrics["checkpoints"]]

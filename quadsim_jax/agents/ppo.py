@@ -250,7 +250,9 @@ def train(
 ) -> TrainResult:
     """Trains every seed at once over the local devices; `progress(entry)` after each evaluation.
 
-    `initial_params` `(normalizer, policy, value)` starts every seed from those networks (resume).
+    `initial_params` `(normalizer, policy, value)` starts every seed from those networks (resume). Only this
+    process's devices take part: in a `jax.distributed` run each process trains seeds of its own with no
+    collective across processes (`python -m train` gathers them, `train.distributed`).
     """
     devices = local_devices(config.max_devices_per_host)
     trainer = make_trainer(env, eval_env, config, network_kwargs, len(devices))
