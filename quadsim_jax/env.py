@@ -95,7 +95,7 @@ class QuadSimEnv:
         """
         key, k_params, k_x0, k_ref, k_obs = jax.random.split(key, 5)
         params = self._draw_params(k_params, params)
-        x = self._initial_state(k_x0, self.params if params is None else params)
+        x = self._initial_state(k_x0, self._or_own(params))
         return self._begin(key, k_ref, k_obs, x, params)
 
     def params_of(self, state: EnvState) -> EnvParams:
@@ -106,6 +106,10 @@ class QuadSimEnv:
         whether a batch carries its parameters.
         """
         return jax.lax.optimization_barrier(self.params) if state.params is None else state.params
+
+    def _or_own(self, params: EnvParams | None) -> EnvParams:
+        """`params`, or the env's own where None (as constants: the reset path; `params_of` is the step's)."""
+        return self.params if params is None else params
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control period with `action` held over the integrator substeps."""
@@ -198,12 +202,12 @@ class QuadSimEnv:
         key, k_params, k_x0, k_ref, k_obs = jax.random.split(state.key, 5)
         new_params = self._draw_params(k_params, params)
         keep = jnp.all(jnp.isfinite(state.x)) & ~exceeds_soft_limits(state.x, self.params_of(state))
-        fallback = self._initial_state(k_x0, self.params if new_params is None else new_params)
+        fallback = self._initial_state(k_x0, self._or_own(new_params))
         return self._begin(key, k_ref, k_obs, jnp.where(keep, state.x, fallback), new_params)
 
     def _begin(self, key, k_ref, k_obs, x, params) -> EnvState:
         """The first state of an episode from `x`; `params` None for the env's own."""
-        own = self.params if params is None else params
+        own = self._or_own(params)
         reference = self._draw_reference(k_ref, own)
         measured = self._measure(k_obs, x, own) if self.config.stochastic else None
         obs = tracking_error(reference, x if measured is None else measured)
@@ -280,7 +284,7 @@ class QuadSimEnv:
         cfg = self.config
         if not cfg.randomizes_params:
             return params
-        params = self.params if params is None else params
+        params = self._or_own(params)
         k_inertia, k_motor = jax.random.split(key)
         dtype = params.inertia.dtype
         r_i, r_m = cfg.inertia_randomization, cfg.motor_randomization

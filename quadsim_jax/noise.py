@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.extend.random import threefry2x32_p
 
+THREEFRY = "threefry2x32"  # the key implementation whose hash the draw reproduces
 _MANTISSA_BITS = 23
 _ONE_BITS = np.uint32(0x3F800000)  # float32 1.0
 _LOW = np.nextafter(np.float32(-1.0), np.float32(0.0))  # jax.random.normal's open lower bound
@@ -22,7 +23,7 @@ _LOW = np.nextafter(np.float32(-1.0), np.float32(0.0))  # jax.random.normal's op
 def next_key_and_normals(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
     """(next key, (n,) float32 standard normals) from one threefry key, raw (uint32 (2,)) or typed."""
     typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-    if typed and jax.random.key_impl(key) != jax.random.key_impl(jax.random.key(0)):
+    if typed and str(jax.random.key_impl(key)) != THREEFRY:
         key, sub = jax.random.split(key)
         return key, jax.random.normal(sub, (n,))
     data = jax.random.key_data(key) if typed else key

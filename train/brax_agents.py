@@ -230,6 +230,14 @@ def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[
     return [by_seed[seed][1] for seed in seeds], [by_seed[seed][0] for seed in seeds]
 
 
+def start_run_folder(out: pathlib.Path, config: dict[str, Any]) -> None:
+    """Records the process count in `config`; on process 0, creates `out` and writes its `config.json`."""
+    config["processes"] = distributed.process_count()
+    if distributed.is_main():
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(config, indent=2))
+
+
 def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any] | None:
     """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder.
 
@@ -365,16 +373,13 @@ def _main(command: str, argv: list[str]) -> int:
 
 def _run(command: str, args) -> int:
     config = brax_flags.resolve(command, args, jax.local_device_count())
-    config["processes"] = distributed.process_count()
     if config["resume"] is not None:
         try:
             checkpoint.resolve(config["resume"])
         except ValueError as error:
             raise UsageError(f"--resume: {error}") from None
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
-    if distributed.is_main():
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(config, indent=2))
+    start_run_folder(out, config)
     if config["compilation_cache"]:
         jax.config.update("jax_compilation_cache_dir", config["compilation_cache"])
     start = time.perf_counter()

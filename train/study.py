@@ -94,10 +94,7 @@ def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[
         return json.loads((folder / "metrics.json").read_text()) if distributed.is_main() else None
     argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder), *flags]
     config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
-    config["processes"] = distributed.process_count()
-    if distributed.is_main():
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "config.json").write_text(json.dumps(config, indent=2))
+    brax_agents.start_run_folder(folder, config)
     if brax_agents.train_and_evaluate(algo, config, folder) is None:
         return None
     return json.loads((folder / "metrics.json").read_text())
