@@ -266,7 +266,6 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
         return None
     runs, processes = trained
     kwargs = factory_kwargs(algo, hyper)
-    policies: dict[str, list] = {"final": [], "best": []}
     folders: dict[str, list[str]] = {"final": [], "best": []}
     for seed, run in zip(seeds, runs):
         for kind, params, step in (
@@ -285,12 +284,9 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
                 env.observation_size,
                 env.action_size,
             )
-            policies[kind].append(checkpoint.load_policy(folder))
             folders[kind].append(str(folder))
         print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {folders['final'][-1]}")
-    results = {
-        kind: evaluate_seeds(algo, kind, policies[kind], seeds, config, out) for kind in policies if policies[kind]
-    }
+    results = {kind: evaluate_seeds(algo, kind, folders[kind], seeds, config, out) for kind in folders if folders[kind]}
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
         "train_process": processes,
@@ -324,20 +320,28 @@ def write_figures(algo, seeds, runs, paper, per_seed, episodes: int, out: pathli
     evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif")
 
 
-def evaluate_seeds(algo: str, kind: str, policies: list, seeds: list[int], config: dict[str, Any], out: pathlib.Path):
-    """The paper's test (and the robust test if asked) for every seed's `kind` policy; tables and printout."""
-    print(f"evaluating the {kind} policy of {len(policies)} seed(s) on the paper's test, 4 variants...", flush=True)
-    per_seed = [evaluation.evaluate(policy) for policy in policies]
-    paper = {variant: _combine([r[variant] for r in per_seed]) for variant in per_seed[0]}
-    label = f"{algo.upper()} {kind}" + (f" ({len(policies)} seeds)" if len(policies) > 1 else "")
+def evaluate_seeds(
+    algo: str, kind: str, folders: list[str], seeds: list[int], config: dict[str, Any], out: pathlib.Path
+):
+    """The paper's test (and the robust test if asked) for every seed's `kind` checkpoint, all seeds in one program
+    per variant; tables and printout."""
+    print(f"evaluating the {kind} policy of {len(folders)} seed(s) on the paper's test, 4 variants...", flush=True)
+    policy_of, params = checkpoint.load_population(folders)
+    population = evaluation.evaluate_population(policy_of, params)
+    per_seed = [evaluation.member(population, i) for i in range(len(folders))]
+    paper = {variant: _combine([r[variant] for r in per_seed]) for variant in population}
+    label = f"{algo.upper()} {kind}" + (f" ({len(folders)} seeds)" if len(folders) > 1 else "")
     stem = "metrics" if kind == "final" else f"metrics_{kind}"
     md_path, _ = evaluation.write_tables({label: paper}, str(out), stem=stem)
     if kind == "final":
         print(pathlib.Path(md_path).read_text())
     results = {"paper": paper, "per_seed": per_seed}
     if config["eval_episodes"] and kind == "final":
-        robust = [evaluation.evaluate_robust(p, num_episodes=config["eval_episodes"]) for p in policies]
-        results["robust"] = {variant: _combine([r[variant] for r in robust]) for variant in robust[0]}
+        robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=config["eval_episodes"])
+        results["robust"] = {
+            variant: _combine([evaluation.member(robust, i)[variant] for i in range(len(folders))])
+            for variant in robust
+        }
         evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")
     return results
 

@@ -83,6 +83,9 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "min_replay_size": (8192, "transitions collected before learning starts"),
         "max_replay_size": (1 << 20, "replay buffer capacity"),
         "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
+        "odd_policy": PPO_NETWORK["odd_policy"],
+        "per_axis_policy": PPO_NETWORK["per_axis_policy"],
+        "anchored_policy": PPO_NETWORK["anchored_policy"],
     },
     "apg": {
         "num_timesteps": (300_000, "env steps to train for"),
@@ -229,8 +232,7 @@ def ppo_config(hyper: dict[str, Any]) -> PPOConfig:
 def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     """Keyword arguments of the network factory for `algo`, the activation as its name."""
     kwargs: dict[str, Any] = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
-    if algo in ("ppo", "apg"):
-        kwargs.update({name: hyper[name] for name in ("odd_policy", "per_axis_policy", "anchored_policy")})
+    kwargs.update({name: hyper[name] for name in ("odd_policy", "per_axis_policy", "anchored_policy")})
     if algo == "ppo":
         kwargs.update(distribution_type=hyper["distribution"])
         if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]

@@ -110,21 +110,30 @@ def train_seconds(algo: str, metrics: dict[str, Any]) -> float:
     return float(max(max(w) if algo == "ppo" else sum(w) for w in per_process.values()))
 
 
-def battery(name: str, policies: list, args, folder: pathlib.Path) -> dict[str, Any]:
-    """Paper's test and robust battery of each policy (one per seed), cached in `folder/<name>.json`."""
+def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
+    """Paper's test and robust battery of a classical controller or of a learned agent's checkpoints (a list of
+    folders, one per seed, evaluated in one program per variant), cached in `folder/<name>.json`."""
     path = folder / f"{name}.json"
     if path.is_file():
         return json.loads(path.read_text())
     key = jax.random.PRNGKey(args.eval_seed)
-    paper, robust, responses = [], [], []
-    for policy in policies:
-        results = evaluation.evaluate(policy, key, timing_repeats=1)
-        paper.append({v: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in results.items()})
-        responses.append(np.asarray(results[HEADLINE].trajectory.x).tolist())
-        runs = evaluation.evaluate_robust(policy, key, args.episodes)
-        robust.append({v: np.asarray(r.metrics["total_reward"]).tolist() for v, r in runs.items()})
-    time_axis = np.asarray(results[HEADLINE].trajectory.time).tolist()
-    result = {"paper": paper, "robust": robust, "responses": responses, "time": time_axis}
+    if isinstance(agent, list):
+        policy_of, params = checkpoint.load_population(agent)
+        paper = evaluation.evaluate_population(policy_of, params, key, timing_repeats=1)
+        robust = evaluation.evaluate_robust_population(policy_of, params, key, args.episodes)
+        members = [(evaluation.member(paper, i), evaluation.member(robust, i)) for i in range(len(agent))]
+    else:
+        members = [
+            (evaluation.evaluate(agent, key, timing_repeats=1), evaluation.evaluate_robust(agent, key, args.episodes))
+        ]
+    result = {
+        "paper": [
+            {v: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in p.items()} for p, _ in members
+        ],
+        "robust": [{v: np.asarray(r.metrics["total_reward"]).tolist() for v, r in b.items()} for _, b in members],
+        "responses": [np.asarray(p[HEADLINE].trajectory.x).tolist() for p, _ in members],
+        "time": np.asarray(members[0][0][HEADLINE].trajectory.time).tolist(),
+    }
     folder.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(jsonable(result)))
     return result
@@ -205,7 +214,7 @@ def _run(command: str, args) -> int:
     classical = {}
     for name in names:
         clock.say(f"evaluating {name} on the paper's test and {args.episodes} x 4 robust episodes")
-        classical[name] = battery(name, [CONTROLLERS[name]], args, out / "classical")
+        classical[name] = battery(name, CONTROLLERS[name], args, out / "classical")
         clock.tick()
     learned, seconds = {}, {}
     for algo in algos:
@@ -214,8 +223,7 @@ def _run(command: str, args) -> int:
         seconds[algo] = train_seconds(algo, metrics)
         clock.tick()
         clock.say(f"evaluating {algo}'s {args.seeds} final policies")
-        policies = [checkpoint.load_policy(folder) for folder in metrics["checkpoints"]]
-        learned[algo] = battery("evaluation", policies, args, out / algo)
+        learned[algo] = battery("evaluation", metrics["checkpoints"], args, out / algo)
         clock.tick()
     agents = {algo: agent_summary("learned", learned[algo], classical[BASELINE], seconds[algo]) for algo in algos}
     agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})

@@ -8,7 +8,6 @@ factory's keyword arguments, whether observations are normalised, and the observ
 from __future__ import annotations
 
 import functools
-import importlib
 import pathlib
 from collections.abc import Callable
 from typing import Any
@@ -18,28 +17,29 @@ import jax.numpy as jnp
 import numpy as np
 
 from quadsim_jax import _brax_compat
+from quadsim_jax.agents import networks as network_lib
 from quadsim_jax.rollout import Policy, stateless
 
 # isort: split
 from brax.training import checkpoint as _brax_checkpoint
+from brax.training.agents.sac import networks as _sac_networks
 
 CONFIG_FILE = "network_config.json"
 ALGORITHMS = ("ppo", "sac", "apg")
 
-_NETWORK_MODULES = {
-    "ppo": "quadsim_jax.agents.networks",
-    "sac": "brax.training.agents.sac.networks",
-    "apg": "quadsim_jax.agents.networks",
-}
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
+_INFERENCE_FNS = {
+    "ppo": network_lib.make_inference_fn,
+    "sac": _sac_networks.make_inference_fn,
+    "apg": network_lib.make_inference_fn,
+}
 
 
 def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
-    """brax's network factory for `algo` with `kwargs` bound (hidden sizes, activation); PPO's is
-    `quadsim_jax.agents.networks.make_ppo_networks` (brax's, with the policy's structural options)."""
+    """The network factory for `algo` with `kwargs` bound (hidden sizes, activation, policy structure):
+    `quadsim_jax.agents.networks.make_<algo>_networks`, brax's with the policy's structural options."""
     _check_algo(algo)
-    module = importlib.import_module(_NETWORK_MODULES[algo])
-    return functools.partial(getattr(module, _FACTORIES[algo]), **kwargs)
+    return functools.partial(getattr(network_lib, _FACTORIES[algo]), **kwargs)
 
 
 def save(
@@ -141,8 +141,7 @@ def load_config(path: str | pathlib.Path) -> dict[str, Any]:
 
 def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
     """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
-    module = importlib.import_module(_NETWORK_MODULES[algo])
-    return module.make_inference_fn(networks)(tuple(params[:2]), deterministic=deterministic)
+    return _INFERENCE_FNS[algo](networks)(tuple(params[:2]), deterministic=deterministic)
 
 
 def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
@@ -150,17 +149,39 @@ def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
 
     A stochastic policy (`deterministic=False`) draws its noise from the key given to `Policy.init`.
     """
-    algo, networks, params = load(path)
+    return make_policy(*load(path), deterministic=deterministic)
+
+
+def make_policy(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Policy:
+    """The `quadsim_jax.Policy` of `algo`'s networks at `params` (see `load_policy`)."""
     inference = make_inference(algo, networks, params, deterministic)
     if deterministic:
-        key = jax.random.PRNGKey(0)
-        return stateless(lambda obs: inference(obs, key)[0])
+        return stateless(lambda obs: inference(obs, jax.random.PRNGKey(0))[0])
 
     def apply(key, obs):
         key, sample = jax.random.split(key)
         return inference(obs, sample)[0], key
 
     return Policy(init=lambda key: key, apply=apply)
+
+
+def load_population(paths, deterministic: bool = True) -> tuple[Callable[[tuple], Policy], tuple]:
+    """`(policy_of, params)`: the checkpoints at `paths` (one network config, e.g. a run's seeds) as parameters
+    stacked on a leading axis and the jittable `policy_of(p) -> Policy` of one row (the mean action by
+    default), for `quadsim_jax.evaluation.evaluate_population`.
+
+    Raises ValueError if the checkpoints' network configs differ.
+    """
+    paths = [resolve(path) for path in paths]
+    if not paths:
+        raise ValueError("paths must name at least one checkpoint; got none")
+    configs = {(path / CONFIG_FILE).read_text() for path in paths}
+    if len(configs) > 1:
+        raise ValueError(f"checkpoints must share one network config to stack; {paths} hold {len(configs)}")
+    loaded = [load(path) for path in paths]
+    algo, networks = loaded[0][:2]
+    params = jax.tree.map(lambda *leaves: np.stack(leaves), *[tuple(p[:2]) for _, _, p in loaded])
+    return functools.partial(make_policy, algo, networks, deterministic=deterministic), params
 
 
 def _check_algo(algo: str) -> None:

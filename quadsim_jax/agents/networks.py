@@ -1,4 +1,4 @@
-"""brax PPO and APG networks with structural options for the policy (PPO's value network stays brax's MLP).
+"""brax PPO, SAC and APG networks with structural options for the policy (value and Q networks stay brax's).
 
 - `odd_policy`: `policy(-obs) = -policy(obs)`. The attitude error dynamics are odd (the linear model
   exactly; the nonlinear one's gyroscopic coupling is second order in the rates), so the ideal controller
@@ -12,8 +12,8 @@
 - `anchored_policy`: the action mean minus its value at zero error, `m(obs) - m(0)`: no offset either, at
   one extra network row per batch instead of twice the work, but not odd.
 
-All are off by default here (brax's networks); `python -m train ppo` and `apg` turn on the first two (see
-`--help`).
+All are off by default here (brax's networks); `python -m train ppo`, `sac` and `apg` turn on the first two
+(see `--help`).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from brax.training import networks as _networks
 from brax.training import types as _types
 from brax.training.agents.apg import networks as _apg_networks
 from brax.training.agents.ppo import networks as _ppo_networks
+from brax.training.agents.sac import networks as _sac_networks
 
 AXES = 3
 make_inference_fn = _ppo_networks.make_inference_fn  # the inference is brax's: only the policy network differs
@@ -86,6 +87,20 @@ def make_ppo_networks(
     return base.replace(policy_network=policy)
 
 
+def make_sac_networks(
+    observation_size: int,
+    action_size: int,
+    odd_policy: bool = False,
+    per_axis_policy: bool = False,
+    anchored_policy: bool = False,
+    **kwargs: Any,
+):
+    """brax's `make_sac_networks`, with the policy made odd, per-axis and/or anchored as asked."""
+    base = _sac_networks.make_sac_networks(observation_size, action_size, **kwargs)
+    flags = odd_policy, per_axis_policy, anchored_policy
+    return _replace_policy(base, observation_size, action_size, flags, kwargs, (256, 256), linen.relu)
+
+
 def make_apg_networks(
     observation_size: int,
     action_size: int,
@@ -96,16 +111,21 @@ def make_apg_networks(
 ):
     """brax's `make_apg_networks`, with the policy made odd, per-axis and/or anchored as asked."""
     base = _apg_networks.make_apg_networks(observation_size, action_size, **kwargs)
+    flags = odd_policy, per_axis_policy, anchored_policy
+    return _replace_policy(base, observation_size, action_size, flags, kwargs, (32,) * 4, linen.elu)
+
+
+def _replace_policy(base, observation_size, action_size, flags, kwargs, hidden_default, activation_default):
+    """`base` with its policy structured by `flags`; the per-axis MLP takes the factory's (or its default) hidden
+    sizes, activation and observation preprocessor."""
     policy = _structured(
         base.policy_network,
         observation_size,
         action_size,
-        odd_policy,
-        per_axis_policy,
-        anchored_policy,
+        *flags,
         preprocess_observations_fn=kwargs.get("preprocess_observations_fn", _types.identity_observation_preprocessor),
-        policy_hidden_layer_sizes=kwargs.get("hidden_layer_sizes", (32,) * 4),
-        activation=kwargs.get("activation", linen.elu),
+        policy_hidden_layer_sizes=kwargs.get("hidden_layer_sizes", hidden_default),
+        activation=kwargs.get("activation", activation_default),
     )
     return base.replace(policy_network=policy)
 
@@ -181,6 +201,7 @@ def _anchored(policy, action_size: int, observation_size: int):
 
 for _factory, _base in (
     (make_ppo_networks, _ppo_networks.make_ppo_networks),
+    (make_sac_networks, _sac_networks.make_sac_networks),
     (make_apg_networks, _apg_networks.make_apg_networks),
 ):
     _brax_compat.with_keyword_signature(_factory, _base, odd_policy=False, per_axis_policy=False, anchored_policy=False)

@@ -2,6 +2,8 @@
 
 - `evaluate(policy)`: the paper's test on the four variants, one episode each.
 - `evaluate_robust(policy, num_episodes=...)`: random references, initial attitudes and noise seeds per variant.
+- `evaluate_population` / `evaluate_robust_population`: the same for many policies of one network (`policy_of(p)`
+  for each row `p` of stacked parameters, e.g. a study's seeds) in one compiled program per variant.
 
 Results are keyed by variant name (`quadsim_jax.variants`). A policy argument is a `Policy` or a factory
 `env -> Policy` (for controllers built from an env's model). Metrics are those of
@@ -12,6 +14,7 @@ excluded), the median over `timing_repeats` calls.
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from collections.abc import Callable
@@ -104,6 +107,81 @@ def evaluate_robust(
         trajectory, seconds = _timed(run, keys, 1)
         results[name] = _result(trajectory, seconds / num_episodes)
     return results
+
+
+def evaluate_population(
+    policy_of: Callable[[Any], Policy],
+    params: Any,
+    key: jax.Array | None = None,
+    variants=ALL_VARIANTS,
+    num_steps: int | None = None,
+    timing_repeats: int = 3,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, EvalResult]:
+    """`evaluate` for each member `policy_of(p)` of `params` (leaves stacked on axis 0); metrics (members,).
+
+    Every member runs the same episode; computation time is the batch's wall time divided by the members.
+    """
+    key = jax.random.PRNGKey(0) if key is None else key
+    members = _population_size(params)
+    envs = paper_envs(variants, **(env_kwargs or {}))
+    results = {}
+    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        episode = _population_episode_fn(envs[name], policy_of, num_steps)
+        run = jax.jit(jax.vmap(episode, in_axes=(0, None)))
+        trajectory, seconds = _timed(functools.partial(run, params), variant_key, timing_repeats)
+        results[name] = _result(trajectory, seconds / members)
+    return results
+
+
+def evaluate_robust_population(
+    policy_of: Callable[[Any], Policy],
+    params: Any,
+    key: jax.Array | None = None,
+    num_episodes: int = 100,
+    variants=ALL_VARIANTS,
+    num_steps: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, EvalResult]:
+    """`evaluate_robust` for each member `policy_of(p)` of `params`; metrics (members, num_episodes).
+
+    Every member runs the same `num_episodes` episodes (paired); computation time is the batch's wall time
+    divided by members x episodes.
+    """
+    if num_episodes < 2:
+        raise ValueError(f"num_episodes must be at least 2 for a confidence interval; got {num_episodes}")
+    key = jax.random.PRNGKey(0) if key is None else key
+    members = _population_size(params)
+    envs = robust_envs(variants, **(env_kwargs or {}))
+    results = {}
+    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        episodes = jax.vmap(_population_episode_fn(envs[name], policy_of, num_steps), in_axes=(None, 0))
+        run = jax.jit(jax.vmap(episodes, in_axes=(0, None)))
+        keys = jax.random.split(variant_key, num_episodes)
+        trajectory, seconds = _timed(functools.partial(run, params), keys, 1)
+        results[name] = _result(trajectory, seconds / (members * num_episodes))
+    return results
+
+
+def member(results: dict[str, EvalResult], i: int) -> dict[str, EvalResult]:
+    """Member `i`'s results (trajectory and metrics) out of a population's, summaries recomputed."""
+    out = {}
+    for name, result in results.items():
+        values = {k: v[i] for k, v in result.metrics.items()}
+        out[name] = EvalResult(jax.tree.map(lambda a: a[i], result.trajectory), values, summarize(values))
+    return out
+
+
+def _population_size(params: Any) -> int:
+    sizes = {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree.leaves(params)}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError(f"params must be stacked: every leaf with the same leading (member) axis; got {sizes}")
+    return sizes.pop()
+
+
+def _population_episode_fn(env: QuadSimEnv, policy_of: Callable[[Any], Policy], num_steps: int | None):
+    """`(params, key) -> Trajectory` of one episode of `policy_of(params)` on `env`."""
+    return lambda params, key: rollout(env, policy_of(params), key, num_steps)[0]
 
 
 def _episode_fn(env: QuadSimEnv, policy: Policy, num_steps: int | None) -> Callable[[jax.Array], Trajectory]:

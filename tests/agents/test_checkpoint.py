@@ -113,3 +113,24 @@ def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
             item.write_bytes(b"\x00broken")
     with pytest.raises(ValueError, match="no readable parameters"):
         checkpoint.load(folder)
+
+
+def test_a_population_stacks_the_seeds_and_acts_like_each_checkpoint(tmp_path):
+    folders, expected = [], []
+    obs = 3.0 + 2.0 * jax.random.normal(jax.random.PRNGKey(4), (16, 6))
+    for seed in range(3):
+        networks, params = _params("sac", jax.random.PRNGKey(10 + seed))
+        folders.append(checkpoint.save(tmp_path / f"seed{seed}", 5, params, "sac", NETWORKS["sac"], True, 6, 3))
+        expected.append(_reference_actions("sac", networks, params, obs))
+    policy_of, stacked = checkpoint.load_population(folders)
+    assert {np.shape(leaf)[0] for leaf in jax.tree.leaves(stacked)} == {3}
+
+    def actions(row):
+        policy = policy_of(row)
+        return jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])(obs)
+
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(actions))(stacked)), np.stack(expected), atol=1e-5)
+    _, other = _params("apg", jax.random.PRNGKey(1))
+    odd = checkpoint.save(tmp_path / "apg", 5, other, "apg", NETWORKS["apg"], True, 6, 3)
+    with pytest.raises(ValueError, match="share one network config"):
+        checkpoint.load_population([folders[0], odd])

@@ -1,4 +1,4 @@
-"""The PPO policy's structural options: odd in the observation, per axis, saved and loaded with them."""
+"""The policies' structural options (PPO, SAC, APG): odd in the observation, per axis, saved and loaded with them."""
 
 import jax
 import jax.numpy as jnp
@@ -110,9 +110,10 @@ def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
     np.testing.assert_allclose(np.asarray(act(-obs)), -expected, atol=1e-6)
 
 
-def test_apg_policy_takes_the_same_options_and_round_trips(tmp_path):
+@pytest.mark.parametrize("algo", ["sac", "apg"])
+def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, algo):
     options = {"odd_policy": True, "per_axis_policy": True}
-    nets = checkpoint.network_factory("apg", hidden_layer_sizes=(16, 16), **options)(
+    nets = checkpoint.network_factory(algo, hidden_layer_sizes=(16, 16), **options)(
         6, 3, preprocess_observations_fn=running_statistics.normalize
     )
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
@@ -123,7 +124,8 @@ def test_apg_policy_takes_the_same_options_and_round_trips(tmp_path):
     np.testing.assert_allclose(_loc(nets.policy_network.apply(normaliser, params[1], -obs)), -_loc(out), atol=1e-6)
     moved = _loc(nets.policy_network.apply(normaliser, params[1], obs.at[:, 0].add(1.0)))
     np.testing.assert_allclose(moved[:, 1:], _loc(out)[:, 1:], atol=1e-6)  # phi's error moves phi's action only
-    folder = checkpoint.save(tmp_path, 3, params, "apg", {"hidden_layer_sizes": (16, 16), **options}, True, 6, 3)
+    np.testing.assert_allclose(_scale(nets.policy_network.apply(normaliser, params[1], -obs)), _scale(out), atol=1e-6)
+    folder = checkpoint.save(tmp_path, 3, params, algo, {"hidden_layer_sizes": (16, 16), **options}, True, 6, 3)
     assert checkpoint.load_config(folder)["network_factory_kwargs"]["odd_policy"] is True
     policy = checkpoint.load_policy(folder)
     act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
