@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from quadsim_jax import (
-    _brax_compat,  # noqa: F401  (imported before brax)
+    _brax_compat,  # imported before brax
     evaluation,
 )
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
@@ -154,16 +154,17 @@ def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, lo
         if algo == "sac":
             extra["checkpoint_logdir"] = str(steps_dir)
         start = time.perf_counter()
-        _, params, _ = module.train(
-            environment=env,
-            eval_env=validation,
-            wrap_env_fn=wrap_for_training,
-            network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
-            progress_fn=progress.brax,
-            seed=seed,
-            **kwargs,
-            **extra,
-        )
+        with _brax_compat.trainer_compiles_once():
+            _, params, _ = module.train(
+                environment=env,
+                eval_env=validation,
+                wrap_env_fn=wrap_for_training,
+                network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
+                progress_fn=progress.brax,
+                seed=seed,
+                **kwargs,
+                **extra,
+            )
         wall = time.perf_counter() - start
         saved = {int(p.name): p for p in steps_dir.glob("[0-9]" * 12)}
         scored = [(h["eval_mean"], h["env_steps"]) for h in progress.history if h["env_steps"] in saved]
@@ -384,8 +385,7 @@ def _run(command: str, args) -> int:
             raise UsageError(f"--resume: {error}") from None
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
     start_run_folder(out, config)
-    if config["compilation_cache"]:
-        jax.config.update("jax_compilation_cache_dir", config["compilation_cache"])
+    brax_flags.use_compilation_cache(config["compilation_cache"])
     start = time.perf_counter()
     if train_and_evaluate(command, config, out) is not None:
         print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)

@@ -7,6 +7,8 @@ import dataclasses
 import os
 from typing import Any
 
+import jax
+
 from quadsim_jax.agents.ppo_config import LR_SCHEDULES, PPOConfig
 from quadsim_jax.config import INTEGRATORS, PARAM_DEFAULTS, REFERENCE_MODES, RESET_MODES, EnvConfig
 from quadsim_jax.env import make
@@ -126,6 +128,21 @@ def default_compilation_cache() -> str:
     return os.path.join(root, "quadsim_jax", "jax")
 
 
+def add_compilation_cache_flag(group) -> None:
+    """`--compilation-cache DIR` (default `default_compilation_cache()`; '' turns it off)."""
+    group.add_argument(
+        "--compilation-cache",
+        default=default_compilation_cache(),
+        help="folder of JAX's persistent compilation cache ('' turns it off): a rerun skips most compilation",
+    )
+
+
+def use_compilation_cache(folder: str) -> None:
+    """Turns JAX's persistent compilation cache on in `folder` (nothing for '')."""
+    if folder:
+        jax.config.update("jax_compilation_cache_dir", folder)
+
+
 def build_parser(algo: str) -> argparse.ArgumentParser:
     """The argument parser of `python -m train <algo>`; every hyperparameter and env setting is a flag."""
     parser = Parser(
@@ -139,11 +156,7 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     group.add_argument("--out", default=None, help="results folder (default: runs/<algo>-<timestamp>)")
     group.add_argument("--resume", default=None, help="checkpoint folder to start from (ppo, sac)")
     group.add_argument("--eval-episodes", type=int, default=0, help="also run the robust test with this many episodes")
-    group.add_argument(
-        "--compilation-cache",
-        default=default_compilation_cache(),
-        help="folder of JAX's persistent compilation cache ('' turns it off): a rerun skips most compilation",
-    )
+    add_compilation_cache_flag(group)
     distributed.add_flags(parser)
     hyper = parser.add_argument_group(f"{algo} hyperparameters")
     for name, (default, help_text) in hyperparameter_flags(algo).items():

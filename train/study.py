@@ -64,6 +64,7 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
         metavar="ALGO=FLAGS",
         help="flags for one algorithm's trainer, as `python -m train ALGO` takes them (repeatable)",
     )
+    brax_flags.add_compilation_cache_flag(parser)
     distributed.add_flags(parser)
     return parser
 
@@ -92,7 +93,8 @@ def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[
     other processes None."""
     if distributed.broadcast((folder / "metrics.json").is_file()):
         return json.loads((folder / "metrics.json").read_text()) if distributed.is_main() else None
-    argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder), *flags]
+    argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder)]
+    argv += ["--compilation-cache", args.compilation_cache, *flags]
     config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
     brax_agents.start_run_folder(folder, config)
     if brax_agents.train_and_evaluate(algo, config, folder) is None:
@@ -199,6 +201,7 @@ def _run(command: str, args) -> int:
         brax_flags.resolve(
             algo, brax_flags.build_parser(algo).parse_args(["--seeds", str(args.seeds), *flags[algo]]), 1
         )
+    brax_flags.use_compilation_cache(args.compilation_cache)
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
     names = list(dict.fromkeys([BASELINE, *controllers]))
     if not distributed.is_main():  # trains its share of every algorithm's seeds; process 0 does the rest
