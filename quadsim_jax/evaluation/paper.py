@@ -74,14 +74,8 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, EvalResult]:
     """The paper's step test: one episode per variant."""
-    key = jax.random.PRNGKey(0) if key is None else key
     envs = paper_envs(variants, **(env_kwargs or {}))
-    results = {}
-    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
-        run = jax.jit(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps))
-        trajectory, seconds = _timed(run, variant_key, timing_repeats)
-        results[name] = _result(trajectory, seconds)
-    return results
+    return _run(envs, key, _single(policy, num_steps), timing_repeats)
 
 
 def evaluate_robust(
@@ -96,17 +90,8 @@ def evaluate_robust(
 
     Computation time is the compiled batch's wall time divided by `num_episodes`.
     """
-    if num_episodes < 2:
-        raise ValueError(f"num_episodes must be at least 2 for a confidence interval; got {num_episodes}")
-    key = jax.random.PRNGKey(0) if key is None else key
     envs = robust_envs(variants, **(env_kwargs or {}))
-    results = {}
-    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
-        run = jax.jit(jax.vmap(_episode_fn(envs[name], resolve_policy(policy, envs[name]), num_steps)))
-        keys = jax.random.split(variant_key, num_episodes)
-        trajectory, seconds = _timed(run, keys, 1)
-        results[name] = _result(trajectory, seconds / num_episodes)
-    return results
+    return _run(envs, key, _single(policy, num_steps), 1, _checked(num_episodes))
 
 
 def evaluate_population(
@@ -122,16 +107,8 @@ def evaluate_population(
 
     Every member runs the same episode; computation time is the batch's wall time divided by the members.
     """
-    key = jax.random.PRNGKey(0) if key is None else key
-    members = _population_size(params)
     envs = paper_envs(variants, **(env_kwargs or {}))
-    results = {}
-    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
-        episode = _population_episode_fn(envs[name], policy_of, num_steps)
-        run = jax.jit(jax.vmap(episode, in_axes=(0, None)))
-        trajectory, seconds = _timed(functools.partial(run, params), variant_key, timing_repeats)
-        results[name] = _result(trajectory, seconds / members)
-    return results
+    return _run(envs, key, _population(policy_of, num_steps), timing_repeats, params=params)
 
 
 def evaluate_robust_population(
@@ -148,19 +125,8 @@ def evaluate_robust_population(
     Every member runs the same `num_episodes` episodes (paired); computation time is the batch's wall time
     divided by members x episodes.
     """
-    if num_episodes < 2:
-        raise ValueError(f"num_episodes must be at least 2 for a confidence interval; got {num_episodes}")
-    key = jax.random.PRNGKey(0) if key is None else key
-    members = _population_size(params)
     envs = robust_envs(variants, **(env_kwargs or {}))
-    results = {}
-    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
-        episodes = jax.vmap(_population_episode_fn(envs[name], policy_of, num_steps), in_axes=(None, 0))
-        run = jax.jit(jax.vmap(episodes, in_axes=(0, None)))
-        keys = jax.random.split(variant_key, num_episodes)
-        trajectory, seconds = _timed(functools.partial(run, params), keys, 1)
-        results[name] = _result(trajectory, seconds / (members * num_episodes))
-    return results
+    return _run(envs, key, _population(policy_of, num_steps), 1, _checked(num_episodes), params)
 
 
 def member(results: dict[str, EvalResult], i: int) -> dict[str, EvalResult]:
@@ -172,6 +138,12 @@ def member(results: dict[str, EvalResult], i: int) -> dict[str, EvalResult]:
     return out
 
 
+def _checked(num_episodes: int) -> int:
+    if num_episodes < 2:
+        raise ValueError(f"num_episodes must be at least 2 for a confidence interval; got {num_episodes}")
+    return num_episodes
+
+
 def _population_size(params: Any) -> int:
     sizes = {np.shape(leaf)[0] if np.ndim(leaf) else None for leaf in jax.tree.leaves(params)}
     if len(sizes) != 1 or None in sizes:
@@ -179,14 +151,39 @@ def _population_size(params: Any) -> int:
     return sizes.pop()
 
 
-def _population_episode_fn(env: QuadSimEnv, policy_of: Callable[[Any], Policy], num_steps: int | None):
-    """`(params, key) -> Trajectory` of one episode of `policy_of(params)` on `env`."""
-    return lambda params, key: rollout(env, policy_of(params), key, num_steps)[0]
+Episode = Callable[[Any, jax.Array], Trajectory]  # (params, key) -> one episode's Trajectory
 
 
-def _episode_fn(env: QuadSimEnv, policy: Policy, num_steps: int | None) -> Callable[[jax.Array], Trajectory]:
-    """`key -> Trajectory` of one episode of `policy` on `env`."""
-    return lambda key: rollout(env, policy, key, num_steps)[0]
+def _single(policy: PolicyLike, num_steps: int | None) -> Callable[[QuadSimEnv], Episode]:
+    """The episode of `policy` (built for the env if a factory) on an env; params unused."""
+
+    def episode_on(env: QuadSimEnv) -> Episode:
+        resolved = resolve_policy(policy, env)
+        return lambda _, key: rollout(env, resolved, key, num_steps)[0]
+
+    return episode_on
+
+
+def _population(policy_of: Callable[[Any], Policy], num_steps: int | None) -> Callable[[QuadSimEnv], Episode]:
+    """The episode of `policy_of(params)` on an env."""
+    return lambda env: lambda params, key: rollout(env, policy_of(params), key, num_steps)[0]
+
+
+def _run(envs, key, episode_on, timing_repeats, num_episodes=None, params=None) -> dict[str, EvalResult]:
+    """Per variant, `episode_on(env)` jitted: over `num_episodes` keys and the members of `params` where given
+    (vmapped); computation time per episode of each member."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    results = {}
+    for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        run, per = episode_on(envs[name]), 1
+        if num_episodes is not None:
+            run, per = jax.vmap(run, in_axes=(None, 0)), num_episodes
+            variant_key = jax.random.split(variant_key, num_episodes)
+        if params is not None:
+            run, per = jax.vmap(run, in_axes=(0, None)), per * _population_size(params)
+        trajectory, seconds = _timed(functools.partial(jax.jit(run), params), variant_key, timing_repeats)
+        results[name] = _result(trajectory, seconds / per)
+    return results
 
 
 def _timed(fn, arg, repeats):
