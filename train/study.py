@@ -2,7 +2,8 @@
 
 Every learned algorithm trains `--seeds` seeds (PPO's in one program over all local devices; SAC and APG one
 after another) into `<out>/<algo>/`, a run folder like `python -m train <algo>` writes. Every agent (each
-seed's final policy) and every classical controller then runs the same episodes: the paper's test on the four
+seed's best checkpoint by the trainer's held-out validation battery, or its final one: `--policy`; all seeds
+of an algorithm in one program) and every classical controller then runs the same episodes: the paper's test on the four
 variants and a robust battery of `--episodes` episodes per variant (random references, initial attitudes and
 noise, one key for all agents: paired). A rerun into the same `--out` skips what is finished.
 
@@ -39,6 +40,7 @@ from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, r
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
 BASELINE = "LQR"
+POLICIES = ("best", "final")
 
 
 def build_parser(command: str = "study") -> argparse.ArgumentParser:
@@ -55,6 +57,13 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
         "--controllers", default="PID,LQR,LQG,MPC", help=f"classical controllers among {', '.join(CONTROLLERS)}"
     )
     parser.add_argument("--episodes", type=int, default=100, help="robust-battery episodes per variant")
+    parser.add_argument(
+        "--policy",
+        choices=POLICIES,
+        default="best",
+        help="each seed's checkpoint to evaluate: best (the one the trainer's held-out validation battery scored "
+        "highest, never the paper's test; APG keeps none and gives its final) or final",
+    )
     parser.add_argument("--eval-seed", type=int, default=0, help="key of the robust battery (the same for all)")
     parser.add_argument("--out", default=None, help="study folder (default: a new runs/study-<timestamp>)")
     parser.add_argument(
@@ -110,6 +119,14 @@ def train_seconds(algo: str, metrics: dict[str, Any]) -> float:
     for process, wall in zip(metrics.get("train_process", [0] * len(walls)), walls):
         per_process.setdefault(process, []).append(wall)
     return float(max(max(w) if algo == "ppo" else sum(w) for w in per_process.values()))
+
+
+def chosen_checkpoints(metrics: dict[str, Any], policy: str) -> tuple[str, list[str]]:
+    """`(kind, folders)`: every seed's best checkpoint if asked and kept for every seed, else its final one."""
+    best = metrics.get("best_checkpoints") or []
+    if policy == "best" and len(best) == len(metrics["checkpoints"]):
+        return "best", best
+    return "final", metrics["checkpoints"]
 
 
 def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
@@ -219,16 +236,20 @@ def _run(command: str, args) -> int:
         clock.say(f"evaluating {name} on the paper's test and {args.episodes} x 4 robust episodes")
         classical[name] = battery(name, CONTROLLERS[name], args, out / "classical")
         clock.tick()
-    learned, seconds = {}, {}
+    learned, seconds, policies = {}, {}, {}
     for algo in algos:
         clock.say(f"training {algo} ({args.seeds} seeds)")
         metrics = train_algo(algo, args, flags[algo], out / algo)
         seconds[algo] = train_seconds(algo, metrics)
         clock.tick()
-        clock.say(f"evaluating {algo}'s {args.seeds} final policies")
-        learned[algo] = battery("evaluation", metrics["checkpoints"], args, out / algo)
+        policies[algo], folders = chosen_checkpoints(metrics, args.policy)
+        clock.say(f"evaluating {algo}'s {args.seeds} {policies[algo]} policies")
+        learned[algo] = battery(f"evaluation_{policies[algo]}", folders, args, out / algo)
         clock.tick()
-    agents = {algo: agent_summary("learned", learned[algo], classical[BASELINE], seconds[algo]) for algo in algos}
+    agents = {
+        algo: {**agent_summary("learned", learned[algo], classical[BASELINE], seconds[algo]), "policy": policies[algo]}
+        for algo in algos
+    }
     agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})
     study = {"settings": vars(args), "agents": agents}
     (out / "study.json").write_text(json.dumps(jsonable(study), indent=2))

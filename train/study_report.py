@@ -41,8 +41,12 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         "# Study: learned agents against classical controllers",
         "",
         f"{settings['seeds']} independent trainings per learned agent (seeds {settings['seed']}..."
-        f"{settings['seed'] + settings['seeds'] - 1}), each seed's final policy; classical controllers are "
-        "deterministic designs evaluated once on the paper's test.",
+        f"{settings['seed'] + settings['seeds'] - 1}); classical controllers are deterministic designs evaluated "
+        "once on the paper's test.",
+        "Each seed's policy: "
+        + ", ".join(f"{n} {a['policy']}" for n, a in agents.items() if a["kind"] == "learned")
+        + " (best: the checkpoint the trainer's held-out validation battery scored highest, never the paper's "
+        "test; final: the last).",
         "Cells: mean [95 % Student-t CI] over seeds (learned) on the paper's step test, "
         f"{next(iter(agents.values()))['variant']} variant; metrics on phi, theta and psi averaged (see "
         "metrics.md of any run folder for the definitions). The paper's columns are its single runs (phi only).",

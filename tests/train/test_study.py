@@ -19,6 +19,8 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert set(result["agents"]) == {"ppo", "PID", "LQR"}
     ppo, lqr = result["agents"]["ppo"], result["agents"]["LQR"]
     assert ppo["kind"] == "learned" and lqr["kind"] == "classical"
+    assert ppo["policy"] == "best" and (out / "ppo" / "evaluation_best.json").is_file()
+    assert "ppo best" in (out / "study.md").read_text()
     reward = ppo["paper_test"]["total_reward"]
     assert len(reward["values"]) == 2 and reward["mean"] == pytest.approx(np.mean(reward["values"]))
     assert reward["ci95"][0] <= reward["mean"] <= reward["ci95"][1]
@@ -49,3 +51,11 @@ def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err
     assert not out.exists()
+
+
+def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one():
+    metrics = {"checkpoints": ["f0", "f1"], "best_checkpoints": ["b0", "b1"]}
+    assert study.chosen_checkpoints(metrics, "best") == ("best", ["b0", "b1"])
+    assert study.chosen_checkpoints(metrics, "final") == ("final", ["f0", "f1"])
+    apg = {"checkpoints": ["f0", "f1"], "best_checkpoints": []}  # APG keeps no best checkpoint
+    assert study.chosen_checkpoints(apg, "best") == ("final", ["f0", "f1"])
