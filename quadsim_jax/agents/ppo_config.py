@@ -21,10 +21,10 @@ class PPOConfig:
     num_evals: int = 6
     num_eval_envs: int = 32
     unroll_length: int = 10
-    batch_size: int = 256
+    batch_size: int = 128
     num_minibatches: int = 16
     num_updates_per_batch: int = 8
-    entropy_cost: float = 0.0
+    entropy_cost: float = 5e-3
     clipping_epsilon: float = 0.3
     gae_lambda: float = 0.95
     max_grad_norm: float = 1.0  # 0 turns clipping off
