@@ -78,7 +78,7 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "num_envs": (128, "parallel training envs (split across local devices)"),
         "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
         "discounting": (0.98, "discount factor per control step"),
-        "reward_scaling": (1.0, "factor on the reward seen by the learner"),
+        "reward_scaling": (10.0, "factor on the reward seen by the learner"),
         "batch_size": (256, "transitions per gradient step"),
         "grad_updates_per_step": (8, "gradient steps per env step of the whole batch"),
         "tau": (0.005, "target-network Polyak rate"),
