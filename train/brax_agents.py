@@ -329,7 +329,7 @@ def evaluate_seeds(
     print(f"evaluating the {kind} policy of {len(folders)} seed(s) on the paper's test, 4 variants...", flush=True)
     policy_of, params = checkpoint.load_population(folders)
     population = evaluation.evaluate_population(policy_of, params)
-    per_seed = [evaluation.member(population, i) for i in range(len(folders))]
+    per_seed = evaluation.members(population)
     paper = {variant: _combine([r[variant] for r in per_seed]) for variant in population}
     label = f"{algo.upper()} {kind}" + (f" ({len(folders)} seeds)" if len(folders) > 1 else "")
     stem = "metrics" if kind == "final" else f"metrics_{kind}"
@@ -339,10 +339,8 @@ def evaluate_seeds(
     results = {"paper": paper, "per_seed": per_seed}
     if config["eval_episodes"] and kind == "final":
         robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=config["eval_episodes"])
-        results["robust"] = {
-            variant: _combine([evaluation.member(robust, i)[variant] for i in range(len(folders))])
-            for variant in robust
-        }
+        robust_per_seed = evaluation.members(robust)
+        results["robust"] = {variant: _combine([r[variant] for r in robust_per_seed]) for variant in robust}
         evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")
     return results
 

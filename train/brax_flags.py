@@ -63,6 +63,8 @@ PPO_NETWORK: dict[str, tuple[Any, str]] = {
     "anchored_policy": (False, "subtract the policy's mean at zero error (no offset, cheaper than odd_policy)"),
     "init_noise_std": (0.3, "initial std of the policy's Gaussian (distribution normal only)"),
 }
+STRUCTURE_FLAGS = ("odd_policy", "per_axis_policy", "anchored_policy")  # every trainer's policy takes them
+POLICY_STRUCTURE = {name: PPO_NETWORK[name] for name in STRUCTURE_FLAGS}
 BRAX_COMMON: dict[str, tuple[Any, str]] = {
     "num_timesteps": (None, "env steps to train for"),
     "num_envs": (None, "parallel training envs (split across local devices)"),
@@ -85,9 +87,7 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "min_replay_size": (8192, "transitions collected before learning starts"),
         "max_replay_size": (1 << 20, "replay buffer capacity"),
         "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
-        "odd_policy": PPO_NETWORK["odd_policy"],
-        "per_axis_policy": PPO_NETWORK["per_axis_policy"],
-        "anchored_policy": PPO_NETWORK["anchored_policy"],
+        **POLICY_STRUCTURE,
     },
     "apg": {
         "num_timesteps": (300_000, "env steps to train for"),
@@ -99,9 +99,7 @@ BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
         "use_schedule": (True, "exponentially decaying learning rate"),
         "schedule_decay": (0.997, "learning-rate decay per update"),
         "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes (per axis: a law of two errors)"),
-        "odd_policy": PPO_NETWORK["odd_policy"],
-        "per_axis_policy": PPO_NETWORK["per_axis_policy"],
-        "anchored_policy": PPO_NETWORK["anchored_policy"],
+        **POLICY_STRUCTURE,
     },
 }
 NETWORK_FLAGS = {
@@ -245,7 +243,7 @@ def ppo_config(hyper: dict[str, Any]) -> PPOConfig:
 def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     """Keyword arguments of the network factory for `algo`, the activation as its name."""
     kwargs: dict[str, Any] = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
-    kwargs.update({name: hyper[name] for name in ("odd_policy", "per_axis_policy", "anchored_policy")})
+    kwargs.update({name: hyper[name] for name in STRUCTURE_FLAGS})
     if algo == "ppo":
         kwargs.update(distribution_type=hyper["distribution"])
         if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]

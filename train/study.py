@@ -3,9 +3,9 @@
 Every learned algorithm trains `--seeds` seeds (PPO's in one program over all local devices; SAC and APG one
 after another) into `<out>/<algo>/`, a run folder like `python -m train <algo>` writes. Every agent (each
 seed's best checkpoint by the trainer's held-out validation battery, or its final one: `--policy`; all seeds
-of an algorithm in one program) and every classical controller then runs the same episodes: the paper's test on the four
-variants and a robust battery of `--episodes` episodes per variant (random references, initial attitudes and
-noise, one key for all agents: paired). A rerun into the same `--out` skips what is finished.
+of an algorithm in one program) and every classical controller then runs the same episodes: the paper's test
+on the four variants and a robust battery of `--episodes` episodes per variant (random references, initial
+attitudes and noise, one key for all agents: paired). A rerun into the same `--out` skips what is finished.
 
 `study.json`: per agent its kind, the paper's test per metric (values per seed, mean and Student-t 95 % CI;
 the interquartile mean with a percentile-bootstrap CI), the robust battery's total reward (mean and t CI over
@@ -140,7 +140,7 @@ def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
         policy_of, params = checkpoint.load_population(agent)
         paper = evaluation.evaluate_population(policy_of, params, key, timing_repeats=1)
         robust = evaluation.evaluate_robust_population(policy_of, params, key, args.episodes)
-        members = [(evaluation.member(paper, i), evaluation.member(robust, i)) for i in range(len(agent))]
+        members = list(zip(evaluation.members(paper), evaluation.members(robust)))
     else:
         members = [
             (evaluation.evaluate(agent, key, timing_repeats=1), evaluation.evaluate_robust(agent, key, args.episodes))

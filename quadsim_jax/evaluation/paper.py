@@ -3,7 +3,8 @@
 - `evaluate(policy)`: the paper's test on the four variants, one episode each.
 - `evaluate_robust(policy, num_episodes=...)`: random references, initial attitudes and noise seeds per variant.
 - `evaluate_population` / `evaluate_robust_population`: the same for many policies of one network (`policy_of(p)`
-  for each row `p` of stacked parameters, e.g. a study's seeds) in one compiled program per variant.
+  for each row `p` of stacked parameters, e.g. a study's seeds) in one compiled program per variant;
+  `members(results)` splits their results per member.
 
 Results are keyed by variant name (`quadsim_jax.variants`). A policy argument is a `Policy` or a factory
 `env -> Policy` (for controllers built from an env's model). Metrics are those of
@@ -129,8 +130,14 @@ def evaluate_robust_population(
     return _run(envs, key, _population(policy_of, num_steps), 1, _checked(num_episodes), params)
 
 
-def member(results: dict[str, EvalResult], i: int) -> dict[str, EvalResult]:
-    """Member `i`'s results (trajectory and metrics) out of a population's, summaries recomputed."""
+def members(results: dict[str, EvalResult]) -> list[dict[str, EvalResult]]:
+    """Each member's results (trajectory and metrics) out of a population's, in member order, summaries
+    recomputed."""
+    count = len(next(iter(results.values())).metrics["total_reward"])
+    return [_member(results, i) for i in range(count)]
+
+
+def _member(results: dict[str, EvalResult], i: int) -> dict[str, EvalResult]:
     out = {}
     for name, result in results.items():
         values = {k: v[i] for k, v in result.metrics.items()}

@@ -27,7 +27,7 @@ def test_each_member_runs_its_own_episode():
     assert reward[0] == pytest.approx(-25 * (e0 @ (q * e0)) / 633.0, rel=1e-5)
     for i in (1, 2):
         alone = evaluation.evaluate(_linear(gains[i]), variants=variants, env_kwargs=SHORT, timing_repeats=1)
-        mine = evaluation.member(population, i)
+        mine = evaluation.members(population)[i]
         for variant in variants:
             for name in ("total_reward", "overshoot", "steady_state_error"):
                 np.testing.assert_allclose(mine[variant].metrics[name], alone[variant].metrics[name], rtol=1e-5)
