@@ -3,8 +3,10 @@ deterministic and stochastic, the batched API, and PPO training steps/s where br
 
     python -m benchmarks.gpu_sweep --out runs/benchmarks/gpu
 
-Needs only JAX and the core (no gymnasium, brax or matplotlib). PPO needs brax 0.14.2, whose trainers call
-`jax.device_put_replicated` (removed in jax 0.10): the PPO row records what happened, its error included.
+Needs only JAX and the core (no gymnasium, brax or matplotlib). The PPO row needs brax 0.14.2 installed (the
+trainer is this project's, `quadsim_jax.agents.ppo`, but it imports brax's PPO losses and networks, which
+do not call the `jax.device_put_replicated` that jax 0.10 removed; the package pin is untested above 0.9): the
+row records what happened, its error included.
 Refuses to run without a GPU unless `--allow-cpu` (used by the tests to prove the script works).
 """
 

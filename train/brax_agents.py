@@ -5,73 +5,45 @@ from __future__ import annotations
 import json
 import math
 import pathlib
-import tempfile
 import time
 from typing import Any, NamedTuple
 
 import jax
 import numpy as np
 
-from quadsim_jax import (
-    _brax_compat,  # imported before brax
-    evaluation,
-)
-from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
-from quadsim_jax.agents import checkpoint, ppo
+from quadsim_jax import evaluation
+from quadsim_jax.adapters.brax import BraxQuadSimEnv
+from quadsim_jax.agents import apg, checkpoint, ppo, sac
 from quadsim_jax.env import make
 from quadsim_jax.evaluation import figures
 from train import brax_flags, distributed
 from train.cli import UsageError, jsonable, run_folder, run_main
-from train.run_log import RunLog, ci95_from_std, eval_summary
+from train.run_log import RunLog, eval_summary
 
 # isort: split
-from brax.training import checkpoint as brax_checkpoint
 from brax.training import networks as brax_networks
 
 
 class Progress:
     """Prints one line per evaluation: env steps of the planned total, steps/s, eval reward, elapsed, ETA."""
 
-    def __init__(
-        self, algo: str, seeds: list[int], total_steps: int, log: RunLog, eval_episodes: int, steps_per_unit=None
-    ):
+    def __init__(self, algo: str, seeds: list[int], total_steps: int, log: RunLog, eval_episodes: int):
         self.algo, self.seeds, self.total, self.log = algo, seeds, total_steps, log
         self.eval_episodes = eval_episodes
         consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
         self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive and len(seeds) > 2 else ",".join(map(str, seeds))
-        self.steps_per_unit = steps_per_unit
         self.start = time.perf_counter()
         self.first: float | None = None
         self.history: list[dict[str, Any]] = []
         self.seed_histories: list[list[dict[str, Any]]] = [[] for _ in seeds]
 
     def entry(self, entry: dict[str, Any]) -> None:
-        """Records and prints one history entry of `quadsim_jax.agents.ppo.train` (values per seed)."""
+        """Records and prints one history entry of `quadsim_jax.agents.driver.train` (values per seed)."""
         self.history.append(entry)
         for i, seed in enumerate(self.seeds):
             self.seed_histories[i].append(_seed_entry(entry, i))
             self.log.add(seed, self.seed_histories[i][-1])
         self._print(entry["env_steps"], float(np.mean(entry["eval_rewards"])), entry["sps"])
-
-    def brax(self, step: int, metrics: dict[str, Any]) -> None:
-        """brax `progress_fn`: records and prints one line (one seed)."""
-        steps = step * self.steps_per_unit if self.steps_per_unit else step
-        mean = float(metrics.get("eval/episode_reward", math.nan))
-        std = float(metrics.get("eval/episode_reward_std", math.nan))
-        sps = float(metrics.get("training/sps", math.nan))
-        training = {k: float(v) for k, v in metrics.items() if k.startswith("training/") and np.size(v) == 1}
-        entry = {
-            "env_steps": steps,
-            "wall_s": time.perf_counter() - self.start,
-            "sps": sps,
-            "eval_mean": mean,
-            "eval_ci95": ci95_from_std(std, self.eval_episodes),
-            "eval_episodes": self.eval_episodes,
-            **training,
-        }
-        self.history.append(entry)
-        self.log.add(self.seeds[0], entry)
-        self._print(steps, mean, sps)
 
     def _print(self, steps: int, reward: float, sps: float) -> None:
         now = time.perf_counter() - self.start
@@ -102,20 +74,21 @@ class SeedRun(NamedTuple):
     """One seed's training: final and best-validated params, the progress history and the wall time."""
 
     final: tuple
-    best: tuple | None  # None where the trainer cannot hand back intermediate params (APG)
+    best: tuple | None  # None where no evaluation's checkpoint was kept
     best_step: int | None
     history: list[dict[str, Any]]
     wall_s: float
 
 
-def train_ppo(config: dict[str, Any], env, validation, seeds: list[int], log: RunLog) -> list[SeedRun]:
-    """Every seed in one program (`quadsim_jax.agents.ppo.train`)."""
+def train_population(algo: str, config: dict[str, Any], env, validation, seeds: list[int], log: RunLog):
+    """Every seed in one program: `quadsim_jax.agents.{ppo,sac,apg}.train`."""
     hyper = config["hyperparameters"]
-    ppo_config = brax_flags.ppo_config(hyper)
-    progress = Progress("ppo", seeds, ppo_config.total_steps, log, hyper["num_eval_envs"])
+    trainer_config = brax_flags.trainer_config(algo, hyper)
+    progress = Progress(algo, seeds, trainer_config.total_steps, log, hyper["num_eval_envs"])
     initial = checkpoint.load(config["resume"])[2] if config["resume"] is not None else None
+    trainer = {"ppo": ppo, "sac": sac, "apg": apg}[algo]
     start = time.perf_counter()
-    result = ppo.train(env, validation, ppo_config, factory_kwargs("ppo", hyper), seeds, progress.entry, initial)
+    result = trainer.train(env, validation, trainer_config, factory_kwargs(algo, hyper), seeds, progress.entry, initial)
     wall = time.perf_counter() - start
     return [
         SeedRun(final, best, step, history, wall)
@@ -132,74 +105,6 @@ def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
     return out
 
 
-def train_brax(algo: str, config: dict[str, Any], seed: int, env, validation, log: RunLog):
-    """One seed with brax's own SAC or APG trainer; SAC's best params come from brax's per-eval checkpoints
-    (kept in a temporary folder)."""
-    import importlib
-
-    hyper = config["hyperparameters"]
-    module = importlib.import_module(f"brax.training.agents.{algo}.train")
-    kwargs = brax_trainer_kwargs(algo, hyper, env.episode_length)
-    steps_per_unit = None
-    if algo == "apg":  # brax's APG reports progress per epoch of updates
-        updates_per_epoch = round(kwargs["policy_updates"] / max(hyper["num_evals"] - 1, 1))
-        steps_per_unit = updates_per_epoch * hyper["num_envs"] * hyper["horizon_length"]
-    progress = Progress(algo, [seed], hyper["num_timesteps"], log, hyper["num_eval_envs"], steps_per_unit)
-    extra: dict[str, Any] = {}
-    if config["resume"] is not None:
-        extra["restore_checkpoint_path"] = str(checkpoint.resolve(config["resume"]))
-    best = best_step = None
-    with tempfile.TemporaryDirectory(prefix=f"quadsim-{algo}-seed{seed}-") as scratch:
-        steps_dir = pathlib.Path(scratch)
-        if algo == "sac":
-            extra["checkpoint_logdir"] = str(steps_dir)
-        start = time.perf_counter()
-        with _brax_compat.trainer_compiles_once():
-            _, params, _ = module.train(
-                environment=env,
-                eval_env=validation,
-                wrap_env_fn=wrap_for_training,
-                network_factory=checkpoint.network_factory(algo, **factory_kwargs(algo, hyper)),
-                progress_fn=progress.brax,
-                seed=seed,
-                **kwargs,
-                **extra,
-            )
-        wall = time.perf_counter() - start
-        saved = {int(p.name): p for p in steps_dir.glob("[0-9]" * 12)}
-        scored = [(h["eval_mean"], h["env_steps"]) for h in progress.history if h["env_steps"] in saved]
-        if scored:
-            best_step = max(scored)[1]
-            best = tuple(brax_checkpoint.load(saved[best_step]))
-    return SeedRun(params, best, best_step, progress.history, wall)
-
-
-SAC_TRAINER_FLAGS = (
-    "num_timesteps", "discounting", "reward_scaling", "grad_updates_per_step", "tau", "min_replay_size",
-    "max_replay_size", "batch_size",
-)  # fmt: skip
-APG_TRAINER_FLAGS = ("horizon_length", "max_gradient_norm", "use_schedule", "schedule_decay")
-
-
-def brax_trainer_kwargs(algo: str, hyper: dict[str, Any], episode_length: int) -> dict[str, Any]:
-    """Keyword arguments of brax's SAC or APG `train` from the resolved hyperparameters."""
-    common = {
-        "episode_length": episode_length,
-        "num_envs": hyper["num_envs"],
-        "learning_rate": hyper["learning_rate"],
-        "normalize_observations": hyper["normalize_observations"],
-        "num_evals": hyper["num_evals"],
-        "num_eval_envs": hyper["num_eval_envs"],
-        "deterministic_eval": True,
-        "max_devices_per_host": hyper["max_devices_per_host"] or None,
-    }
-    if algo == "sac":
-        return {**common, **{name: hyper[name] for name in SAC_TRAINER_FLAGS}}
-    steps_per_update = hyper["num_envs"] * hyper["horizon_length"]
-    policy_updates = max(1, math.ceil(hyper["num_timesteps"] / steps_per_update))
-    return {**common, "policy_updates": policy_updates, **{name: hyper[name] for name in APG_TRAINER_FLAGS}}
-
-
 def validation_env(env_settings: dict[str, Any]) -> BraxQuadSimEnv:
     """The validation battery's env: the training settings, random references and attitudes, termination on."""
     settings = {**env_settings, "reference_mode": "random", "random_initial_attitude": True}
@@ -213,10 +118,8 @@ def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[
     log = RunLog(out if distributed.is_main() else None)
     if not mine:
         runs = []
-    elif algo == "ppo":
-        runs = train_ppo(config, env, validation, mine, log)
     else:
-        runs = [train_brax(algo, config, seed, env, validation, log) for seed in mine]
+        runs = train_population(algo, config, env, validation, mine, log)
     process = distributed.process_index()
     gathered = distributed.gather([(seed, process, run) for seed, run in zip(mine, jax.device_get(runs))])
     if gathered is None:

@@ -9,7 +9,7 @@ from typing import Any
 
 import jax
 
-from quadsim_jax.agents.ppo_config import LR_SCHEDULES, PPOConfig
+from quadsim_jax.agents.configs import LR_SCHEDULES, APGConfig, PPOConfig, SACConfig
 from quadsim_jax.config import INTEGRATORS, PARAM_DEFAULTS, REFERENCE_MODES, RESET_MODES, EnvConfig
 from quadsim_jax.env import make
 from train import distributed
@@ -65,42 +65,49 @@ PPO_NETWORK: dict[str, tuple[Any, str]] = {
 }
 STRUCTURE_FLAGS = ("odd_policy", "per_axis_policy", "anchored_policy")  # every trainer's policy takes them
 POLICY_STRUCTURE = {name: PPO_NETWORK[name] for name in STRUCTURE_FLAGS}
-BRAX_COMMON: dict[str, tuple[Any, str]] = {
-    "num_timesteps": (None, "env steps to train for"),
-    "num_envs": (None, "parallel training envs (split across local devices)"),
-    "learning_rate": (1e-3, "Adam learning rate"),
-    "normalize_observations": (True, "running mean/std observation normaliser (saved with the policy)"),
-    "num_evals": (6, "evaluations (progress lines) over the run, the first before training"),
-    "num_eval_envs": (32, "episodes of the validation battery per evaluation during training"),
-    "max_devices_per_host": (0, "use at most this many local devices (0: all)"),
+SAC_HELP = {
+    "num_timesteps": "env steps to train for (per seed, the replay prefill included)",
+    "num_envs": "parallel training envs per seed (split across local devices)",
+    "learning_rate": "Adam learning rate of the actor and the critic",
+    "alpha_learning_rate": "Adam learning rate of the temperature",
+    "discounting": "discount factor per control step",
+    "reward_scaling": "factor on the reward seen by the learner",
+    "batch_size": "transitions per gradient step",
+    "grad_updates_per_step": "gradient steps per env step of the whole batch",
+    "tau": "target-network Polyak rate",
+    "min_replay_size": "transitions collected before learning starts",
+    "max_replay_size": "replay buffer capacity (never more than the run collects)",
+    "normalize_observations": "running mean/std observation normaliser (saved with the policy)",
+    "num_evals": "evaluations (progress lines) over the run, the first before training",
+    "num_eval_envs": "episodes of the validation battery per evaluation during training",
+    "max_devices_per_host": "use at most this many local devices (0: all)",
+    "deterministic_eval": "evaluate the policy's mean action",
 }
-BRAX_ALGOS: dict[str, dict[str, tuple[Any, str]]] = {
-    "sac": {
-        "num_timesteps": (500_000, "env steps to train for"),
-        "num_envs": (128, "parallel training envs (split across local devices)"),
-        "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
-        "discounting": (0.98, "discount factor per control step"),
-        "reward_scaling": (10.0, "factor on the reward seen by the learner"),
-        "batch_size": (256, "transitions per gradient step"),
-        "grad_updates_per_step": (8, "gradient steps per env step of the whole batch"),
-        "tau": (0.005, "target-network Polyak rate"),
-        "min_replay_size": (8192, "transitions collected before learning starts"),
-        "max_replay_size": (1 << 20, "replay buffer capacity"),
-        "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
-        **POLICY_STRUCTURE,
-    },
-    "apg": {
-        "num_timesteps": (300_000, "env steps to train for"),
-        "num_envs": (64, "parallel training envs (split across local devices)"),
-        "learning_rate": (3e-3, "Adam learning rate"),
-        "activation": ("elu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
-        "horizon_length": (32, "steps differentiated through per update"),
-        "max_gradient_norm": (0.3, "global gradient-norm clip"),
-        "use_schedule": (True, "exponentially decaying learning rate"),
-        "schedule_decay": (0.997, "learning-rate decay per update"),
-        "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes (per axis: a law of two errors)"),
-        **POLICY_STRUCTURE,
-    },
+SAC_NETWORK: dict[str, tuple[Any, str]] = {
+    "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+    "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
+    **POLICY_STRUCTURE,
+}
+APG_HELP = {
+    "num_timesteps": "env steps to train for (per seed)",
+    "num_envs": "parallel training envs per seed (split across local devices)",
+    "learning_rate": "Adam learning rate (the start of the schedule)",
+    "horizon_length": "steps differentiated through per update",
+    "max_gradient_norm": "global gradient-norm clip",
+    "use_schedule": "exponentially decaying learning rate",
+    "schedule_decay": "learning-rate decay per update",
+    "adam_b1": "Adam's first-moment decay (brax APG's 0.7)",
+    "adam_b2": "Adam's second-moment decay (brax APG's 0.95)",
+    "normalize_observations": "running mean/std observation normaliser (saved with the policy)",
+    "num_evals": "evaluations (progress lines) over the run, the first before training",
+    "num_eval_envs": "episodes of the validation battery per evaluation during training",
+    "max_devices_per_host": "use at most this many local devices (0: all)",
+    "deterministic_eval": "evaluate the policy's mean action",
+}
+APG_NETWORK: dict[str, tuple[Any, str]] = {
+    "activation": ("elu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
+    "hidden_layer_sizes": ((32, 32), "policy MLP hidden sizes (per axis: a law of two errors)"),
+    **POLICY_STRUCTURE,
 }
 NETWORK_FLAGS = {
     "ppo": ("policy_hidden_layer_sizes", "value_hidden_layer_sizes"),
@@ -113,9 +120,10 @@ ENV_CHOICES = {"integrator": INTEGRATORS, "reset_mode": RESET_MODES, "reference_
 def hyperparameter_flags(algo: str) -> dict[str, tuple[Any, str]]:
     """`{name: (default, help)}` of `algo`'s hyperparameters and network settings."""
     if algo == "ppo":
-        ppo = {f.name: (f.default, PPO_HELP[f.name]) for f in dataclasses.fields(PPOConfig)}
-        return {**ppo, **PPO_NETWORK}
-    return {**BRAX_COMMON, **BRAX_ALGOS[algo]}
+        return {**{f.name: (f.default, PPO_HELP[f.name]) for f in dataclasses.fields(PPOConfig)}, **PPO_NETWORK}
+    if algo == "apg":
+        return {**{f.name: (f.default, APG_HELP[f.name]) for f in dataclasses.fields(APGConfig)}, **APG_NETWORK}
+    return {**{f.name: (f.default, SAC_HELP[f.name]) for f in dataclasses.fields(SACConfig)}, **SAC_NETWORK}
 
 
 def default_compilation_cache() -> str:
@@ -152,7 +160,7 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     group.add_argument("--seed", type=int, default=0, help="first seed")
     group.add_argument("--seeds", type=int, default=1, help="independent seeds (seed, seed + 1, ...); mean and 95%% CI")
     group.add_argument("--out", default=None, help="results folder (default: runs/<algo>-<timestamp>)")
-    group.add_argument("--resume", default=None, help="checkpoint folder to start from (ppo, sac)")
+    group.add_argument("--resume", default=None, help="checkpoint folder to start every seed from")
     group.add_argument("--eval-episodes", type=int, default=0, help="also run the robust test with this many episodes")
     add_compilation_cache_flag(group)
     distributed.add_flags(parser)
@@ -204,10 +212,6 @@ def resolve(algo: str, args: argparse.Namespace, devices: int) -> dict[str, Any]
         raise UsageError(f"--seeds must be at least 1; got {values['seeds']}")
     if values["eval_episodes"] < 0 or values["eval_episodes"] == 1:
         raise UsageError(f"--eval-episodes must be 0 (off) or at least 2; got {values['eval_episodes']}")
-    if values["resume"] is not None and algo == "apg":
-        raise UsageError("--resume is not available for apg (brax's APG trainer cannot restore); use ppo or sac")
-    if algo != "ppo" and values["seeds"] > 1 and values["resume"] is not None:
-        raise UsageError(f"--resume starts one seed from one checkpoint for {algo}: --seeds must be 1")
     if hyper["max_devices_per_host"]:
         devices = min(devices, hyper["max_devices_per_host"])
     env_fields = [f.name for f in dataclasses.fields(EnvConfig)] + list(PARAM_DEFAULTS)
@@ -215,10 +219,7 @@ def resolve(algo: str, args: argparse.Namespace, devices: int) -> dict[str, Any]
     env_kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_kwargs.items()}
     try:
         make(**env_kwargs)
-        if algo == "ppo":
-            ppo_config(hyper).validate(devices)
-        elif hyper["num_envs"] % devices:
-            raise ValueError(f"num_envs must be a multiple of the {devices} local devices; got {hyper['num_envs']}")
+        trainer_config(algo, hyper).validate(devices)
     except (TypeError, ValueError) as error:
         raise UsageError(str(error)) from None
     return {
@@ -235,9 +236,13 @@ def resolve(algo: str, args: argparse.Namespace, devices: int) -> dict[str, Any]
     }
 
 
-def ppo_config(hyper: dict[str, Any]) -> PPOConfig:
-    """The `PPOConfig` of resolved PPO hyperparameters."""
-    return PPOConfig(**{f.name: hyper[f.name] for f in dataclasses.fields(PPOConfig)})
+TRAINER_CONFIGS = {"ppo": PPOConfig, "sac": SACConfig, "apg": APGConfig}
+
+
+def trainer_config(algo: str, hyper: dict[str, Any]) -> PPOConfig | SACConfig | APGConfig:
+    """The `PPOConfig`, `SACConfig` or `APGConfig` of resolved hyperparameters."""
+    cls = TRAINER_CONFIGS[algo]
+    return cls(**{f.name: hyper[f.name] for f in dataclasses.fields(cls)})
 
 
 def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:

@@ -2,8 +2,8 @@
 
 `--coordinator HOST:PORT --num-processes P --process-id I` (or JAX's own `JAX_COORDINATOR_ADDRESS`, with the
 process count and id from the flags or from a cluster JAX detects, e.g. SLURM or Open MPI) start the run; with
-neither, nothing is initialised and the command runs as one process. Process I trains `seeds[I::P]` (PPO's
-vmapped in one program over that process's local devices, SAC's and APG's one after another); every process's
+neither, nothing is initialised and the command runs as one process. Process I trains `seeds[I::P]` (PPO's and
+APG's vmapped in one program over that process's local devices, SAC's one after another); every process's
 results then travel to process 0, which alone writes the outputs (run folders, study.json); the others write
 nothing. Inside the run each process is, to every library, a program of its own (`session`).
 
@@ -12,7 +12,7 @@ The results travel through the key-value store of JAX's coordination service (th
 no shared file system, no device program common to the processes (whose seeds and evaluations differ), carries
 any picklable result (no padding to a common shape) and waits as long as asked (`WAIT_S`). No device collective
 crosses processes, so on CPU the cross-process collectives (gloo by default) are switched off before
-initialising: with gloo on, XLA:CPU routes even the in-process gradient averages of PPO's devices through it
+initialising: with gloo on, XLA:CPU routes even the in-process gradient averages of PPO's and APG's devices through it
 (30 times slower per all-reduce, measured here).
 """
 

@@ -1,11 +1,11 @@
 """`python -m train study`: many independent trainings against the classical controllers, with intervals.
 
-Every learned algorithm trains `--seeds` seeds (PPO's in one program over all local devices; SAC and APG one
-after another) into `<out>/<algo>/`, a run folder like `python -m train <algo>` writes. Every agent (each
-seed's best checkpoint by the trainer's held-out validation battery, or its final one: `--policy`; all seeds
-of an algorithm in one program) and every classical controller then runs the same episodes: the paper's test
-on the four variants and a robust battery of `--episodes` episodes per variant (random references, initial
-attitudes and noise, one key for all agents: paired). A rerun into the same `--out` skips what is finished.
+Every learned algorithm trains `--seeds` seeds (in one program over all local devices) into `<out>/<algo>/`,
+a run folder like `python -m train <algo>` writes. Every agent (each seed's best checkpoint by the trainer's
+held-out validation battery, or its final one: `--policy`; all seeds of an algorithm in one program) and every
+classical controller then runs the same episodes: the paper's test on the four variants and a robust battery
+of `--episodes` episodes per variant (random references, initial attitudes and noise, one key for all agents:
+paired). A rerun into the same `--out` skips what is finished.
 
 `study.json`: per agent its kind, the paper's test per metric (values per seed, mean and Student-t 95 % CI;
 the interquartile mean with a percentile-bootstrap CI), the robust battery's total reward (mean and t CI over
@@ -62,7 +62,7 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
         choices=POLICIES,
         default="best",
         help="each seed's checkpoint to evaluate: best (the one the trainer's held-out validation battery scored "
-        "highest, never the paper's test; APG keeps none and gives its final) or final",
+        "highest, never the paper's test) or final",
     )
     parser.add_argument("--eval-seed", type=int, default=0, help="key of the robust battery (the same for all)")
     parser.add_argument("--out", default=None, help="study folder (default: a new runs/study-<timestamp>)")
@@ -111,14 +111,9 @@ def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[
     return json.loads((folder / "metrics.json").read_text())
 
 
-def train_seconds(algo: str, metrics: dict[str, Any]) -> float:
-    """Wall time of the training: per process, PPO's seeds at once (the longest) and SAC's and APG's one after
-    another (their sum); the slowest process."""
-    walls = metrics["train_wall_s"]
-    per_process: dict[int, list[float]] = {}
-    for process, wall in zip(metrics.get("train_process", [0] * len(walls)), walls):
-        per_process.setdefault(process, []).append(wall)
-    return float(max(max(w) if algo == "ppo" else sum(w) for w in per_process.values()))
+def train_seconds(metrics: dict[str, Any]) -> float:
+    """Wall time of the training: the slowest process's (each trains its seeds at once)."""
+    return float(max(metrics["train_wall_s"]))
 
 
 def chosen_checkpoints(metrics: dict[str, Any], policy: str) -> tuple[str, list[str]]:
@@ -240,7 +235,7 @@ def _run(command: str, args) -> int:
     for algo in algos:
         clock.say(f"training {algo} ({args.seeds} seeds)")
         metrics = train_algo(algo, args, flags[algo], out / algo)
-        seconds[algo] = train_seconds(algo, metrics)
+        seconds[algo] = train_seconds(metrics)
         clock.tick()
         policies[algo], folders = chosen_checkpoints(metrics, args.policy)
         clock.say(f"evaluating {algo}'s {args.seeds} {policies[algo]} policies")

@@ -35,6 +35,7 @@ from brax.training.agents.ppo import networks as _ppo_networks
 from brax.training.agents.sac import networks as _sac_networks
 
 AXES = 3
+APG_OUTPUT_INIT_SCALE = 0.1  # APG's per-axis policy starts near zero torque, as brax APG's orthogonal(0.01) init
 make_inference_fn = _ppo_networks.make_inference_fn  # the inference is brax's: only the policy network differs
 
 
@@ -112,10 +113,13 @@ def make_apg_networks(
     """brax's `make_apg_networks`, with the policy made odd, per-axis and/or anchored as asked."""
     base = _apg_networks.make_apg_networks(observation_size, action_size, **kwargs)
     flags = odd_policy, per_axis_policy, anchored_policy
-    return _replace_policy(base, observation_size, action_size, flags, kwargs, (32,) * 4, linen.elu)
+    init = {"output_init_scale": APG_OUTPUT_INIT_SCALE}
+    return _replace_policy(base, observation_size, action_size, flags, kwargs, (32,) * 4, linen.elu, init)
 
 
-def _replace_policy(base, observation_size, action_size, flags, kwargs, hidden_default, activation_default):
+def _replace_policy(
+    base, observation_size, action_size, flags, kwargs, hidden_default, activation_default, init: dict | None = None
+):
     """`base` with its policy structured by `flags`; the per-axis MLP takes the factory's (or its default) hidden
     sizes, activation and observation preprocessor."""
     policy = _structured(
@@ -126,6 +130,7 @@ def _replace_policy(base, observation_size, action_size, flags, kwargs, hidden_d
         preprocess_observations_fn=kwargs.get("preprocess_observations_fn", _types.identity_observation_preprocessor),
         policy_hidden_layer_sizes=kwargs.get("hidden_layer_sizes", hidden_default),
         activation=kwargs.get("activation", activation_default),
+        **(init or {}),
     )
     return base.replace(policy_network=policy)
 
@@ -157,6 +162,7 @@ def _per_axis_policy(
     policy_network_kernel_init_kwargs=None,
     distribution_type: str = "tanh_normal",
     init_noise_std: float = 1.0,
+    output_init_scale: float = 1.0,
     **_: Any,
 ):
     module = PerAxisMLP(
@@ -171,8 +177,19 @@ def _per_axis_policy(
         return module.apply(policy_params, preprocess_observations_fn(obs, processor_params))
 
     return _networks.FeedForwardNetwork(
-        init=lambda key: module.init(key, jnp.zeros((1, observation_size))), apply=apply
+        init=lambda key: _scale_output_layer(module.init(key, jnp.zeros((1, observation_size))), output_init_scale),
+        apply=apply,
     )
+
+
+def _scale_output_layer(params, scale: float):
+    """`params` of a `PerAxisMLP` with its output layer's kernel multiplied by `scale`."""
+    if scale == 1.0:
+        return params
+    layers = params["params"]["MLP_0"]
+    last = f"hidden_{len(layers) - 1}"
+    scaled = {**layers, last: {**layers[last], "kernel": layers[last]["kernel"] * scale}}
+    return {**params, "params": {**params["params"], "MLP_0": scaled}}
 
 
 def _odd(policy, action_size: int):

@@ -98,9 +98,8 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
     events = list((out / "tensorboard").rglob("events.out.tfevents.*"))
     assert events and _scalar_tags(events[0]) >= {"eval_mean", "eval_ci95"}
     assert Image.open(out / "attitude.gif").n_frames >= 10
-    if algo in ("ppo", "sac"):
-        assert metrics["best_checkpoints"] and "paper_test_best" in metrics
-        assert checkpoint.resolve(out).parent.name == "final"  # a run folder resolves to its final checkpoint
+    assert metrics["best_checkpoints"] and "paper_test_best" in metrics
+    assert checkpoint.resolve(out).parent.name == "final"  # a run folder resolves to its final checkpoint
 
 
 def _scalar_tags(path: pathlib.Path) -> set[str]:
@@ -172,7 +171,7 @@ def test_bad_settings_are_rejected(capsys):
     assert brax_agents.main("ppo", ["--num-envs", "30"]) == 2
     assert "batch_size * num_minibatches must be a multiple of num_envs" in capsys.readouterr().err
     assert brax_agents.main("apg", ["--resume", "somewhere"]) == 2
-    assert "resume" in capsys.readouterr().err
+    assert "--resume: " in capsys.readouterr().err
     assert brax_agents.main("ppo", ["--integrator", "leapfrog"]) == 2
     assert "integrator" in capsys.readouterr().err
     assert brax_agents.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2

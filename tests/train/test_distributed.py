@@ -15,10 +15,9 @@ from train import brax_agents, study
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 PPO = "--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
-SAC = "--num-timesteps 4000 --num-envs 32 --min-replay-size 256 --grad-updates-per-step 1 --num-evals 2"
-SAC += " --num-eval-envs 4"
-STUDY = ["study", "--algos", "ppo,sac", "--seeds", "3", "--controllers", "LQR", "--episodes", "2"]
-STUDY += ["--train-args", f"ppo={PPO}", "--train-args", f"sac={SAC}"]
+# One learned algorithm: SAC and APG share PPO's path (`quadsim_jax.agents.driver`, `train.brax_agents`).
+STUDY = ["study", "--algos", "ppo", "--seeds", "3", "--controllers", "LQR", "--episodes", "2", "--train-args"]
+STUDY += [f"ppo={PPO}"]
 
 
 def _free_port() -> int:
@@ -56,19 +55,18 @@ def _files(folder: pathlib.Path) -> set[str]:
 
 @pytest.mark.slow
 def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
-    """A study of PPO and SAC, 3 seeds, over 2 processes (seeds 0 and 2 on process 0, seed 1 on process 1).
+    """A study of PPO, 3 seeds, over 2 processes (seeds 0 and 2 on process 0, seed 1 on process 1).
 
     Process 0 alone writes, and what it writes covers every seed once: the same files as a one-process run,
     every seed's checkpoints, a log row per seed and evaluation, study.json with three values per agent.
 
-    Per seed the numbers agree with the one-process run. brax's SAC trains each seed as a program of its own,
-    the same in both runs (the trainers see one process either way), so its numbers agree to float32 rounding
-    (they came out bit-identical). PPO vmaps the seeds of a process in one program, 3 at once in one process but
-    2 and 1 here: before any update a seed's validation rewards agree to rounding (each seed has its own keys
-    however the seeds are batched), but XLA vectorises a batch of 3 differently from 2 or 1, so the float32
-    arithmetic of the updates differs in its last bits and training carries that into the policy (seed 1 alone
-    in a one-process run gives process 1's numbers bit for bit). Two tiny updates moved the paper-test rewards by
-    0.06-2.4 % here; 10 % allows for that while the seeds themselves differ by factors (-0.97, -20, -5.5).
+    Per seed the numbers agree with the one-process run. Each trainer vmaps the seeds of a process in one
+    program, 3 at once in one process but 2 and 1 here: before any update a seed's validation rewards agree to
+    rounding (each seed has its own keys however the seeds are batched), but XLA vectorises a batch of 3
+    differently from 2 or 1, so the float32 arithmetic of the updates differs in its last bits and training
+    carries that into the policy (seed 1 alone in a one-process run gives process 1's numbers bit for bit). Two
+    tiny updates moved the paper-test rewards by 0.06-2.4 % here; 10 % allows for that while the seeds
+    themselves differ by factors (-0.97, -20, -5.5).
     """
     cache = tmp_path / "cache"
     two, one = tmp_path / "two", tmp_path / "one"
@@ -76,24 +74,22 @@ def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
     assert "process 1 of 2: seeds 1" in outputs[1] and "process 0 evaluates" in outputs[1]
     _run(STUDY, one, cache, processes=1)
     assert _files(two) == _files(one)
-    for algo in ("ppo", "sac"):
-        metrics = json.loads((two / algo / "metrics.json").read_text())
-        for kind in ("checkpoints", "best_checkpoints"):
-            assert [pathlib.Path(c).parts[-3] for c in metrics[kind]] == ["seed0", "seed1", "seed2"]
-        assert metrics["train_process"] == [0, 1, 0]
-        with open(two / algo / "training_log.csv") as f:
-            rows = list(csv.DictReader(f))
-        assert sorted(int(r["seed"]) for r in rows) == [0, 0, 1, 1, 2, 2]  # 2 evaluations per seed, once each
-        reference = json.loads((one / algo / "metrics.json").read_text())
-        first = [[seed[0]["eval_mean"] for seed in m["progress"]] for m in (metrics, reference)]
-        np.testing.assert_allclose(*first, rtol=1e-6)  # before training: each seed its own keys
+    metrics = json.loads((two / "ppo" / "metrics.json").read_text())
+    for kind in ("checkpoints", "best_checkpoints"):
+        assert [pathlib.Path(c).parts[-3] for c in metrics[kind]] == ["seed0", "seed1", "seed2"]
+    assert metrics["train_process"] == [0, 1, 0]
+    with open(two / "ppo" / "training_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(int(r["seed"]) for r in rows) == [0, 0, 1, 1, 2, 2]  # 2 evaluations per seed, once each
+    reference = json.loads((one / "ppo" / "metrics.json").read_text())
+    first = [[seed[0]["eval_mean"] for seed in m["progress"]] for m in (metrics, reference)]
+    np.testing.assert_allclose(*first, rtol=1e-6)  # before training: each seed its own keys
     result = json.loads((two / "study.json").read_text())["agents"]
     reference = json.loads((one / "study.json").read_text())["agents"]
-    assert set(result) == set(reference) == {"ppo", "sac", "LQR"}
-    for algo, rtol in (("sac", 1e-6), ("ppo", 0.1)):
-        values = result[algo]["paper_test"]["total_reward"]["values"]
-        assert len(values) == 3 and len(set(values)) == 3
-        np.testing.assert_allclose(values, reference[algo]["paper_test"]["total_reward"]["values"], rtol=rtol)
+    assert set(result) == set(reference) == {"ppo", "LQR"}
+    values = result["ppo"]["paper_test"]["total_reward"]["values"]
+    assert len(values) == 3 and len(set(values)) == 3
+    np.testing.assert_allclose(values, reference["ppo"]["paper_test"]["total_reward"]["values"], rtol=0.1)
     assert result["LQR"]["robust"] == reference["LQR"]["robust"]
 
 

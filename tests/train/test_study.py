@@ -57,5 +57,5 @@ def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one():
     metrics = {"checkpoints": ["f0", "f1"], "best_checkpoints": ["b0", "b1"]}
     assert study.chosen_checkpoints(metrics, "best") == ("best", ["b0", "b1"])
     assert study.chosen_checkpoints(metrics, "final") == ("final", ["f0", "f1"])
-    apg = {"checkpoints": ["f0", "f1"], "best_checkpoints": []}  # APG keeps no best checkpoint
-    assert study.chosen_checkpoints(apg, "best") == ("final", ["f0", "f1"])
+    none_kept = {"checkpoints": ["f0", "f1"], "best_checkpoints": []}  # e.g. a run whose evaluations all failed
+    assert study.chosen_checkpoints(none_kept, "best") == ("final", ["f0", "f1"])

@@ -1,0 +1,211 @@
+"""Runs a trainer's pure functions for many seeds at once: seeds vmapped, each seed's envs split over devices.
+
+A trainer (`Trainer`) is four pure functions of one seed on one device (`quadsim_jax.agents.ppo`, `.sac` and
+`.apg` each make one; `setup` is their common start). `train` vmaps them over seeds and pmaps them over the
+local devices, so N seeds cost one compilation and every device works on every seed; between epochs of updates
+it evaluates every seed on the validation battery, reports progress and keeps each seed's best-evaluated params.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
+from quadsim_jax.adapters.brax import wrap_for_training
+from quadsim_jax.agents import checkpoint
+from quadsim_jax.rollout import rollout, stateless
+
+# isort: split
+from brax.training.acme import running_statistics
+
+DEVICE_AXIS = "devices"
+
+
+class Trainer(NamedTuple):
+    """Pure functions of one seed on one device; `update` and `init` call collectives over `DEVICE_AXIS`."""
+
+    init: Callable[[jax.Array, jax.Array, tuple | None], Any]  # (seed key, device index, start params) -> state
+    update: Callable[[Any], tuple[Any, dict[str, jax.Array]]]  # one training step
+    evaluate: Callable[[Any, jax.Array], jax.Array]  # (state, key) -> (num_eval_envs,) total rewards
+    params: Callable[[Any], tuple]  # state -> the checkpoint's params, `(normalizer, policy, ...)`
+
+
+class Schedule(NamedTuple):
+    """How many updates `train` runs: `num_epochs` epochs of `updates_per_eval` updates, each `steps_per_update`
+    env steps per seed, with an evaluation before the first epoch and after each; `init` takes `initial_steps`."""
+
+    num_epochs: int
+    updates_per_eval: int
+    steps_per_update: int
+    initial_steps: int = 0  # env steps of `init` (SAC's replay prefill)
+
+    @classmethod
+    def of(cls, config) -> Schedule:
+        """The schedule of a `quadsim_jax.agents.configs` config."""
+        return cls(config.num_epochs, config.updates_per_eval, config.steps_per_update, config.initial_steps)
+
+
+class TrainResult(NamedTuple):
+    """What `train` returns: per seed, the final and the best-evaluated checkpoint params."""
+
+    params: list[tuple]
+    best_params: list[tuple]  # the params of each seed's best mean evaluation reward
+    best_steps: list[int]  # env steps at which each seed's best params were evaluated
+    history: list[dict[str, Any]]  # one entry per evaluation: env_steps, wall_s, eval_rewards (seeds, episodes), ...
+
+
+def local_devices(max_devices_per_host: int = 0) -> list[jax.Device]:
+    """The local devices `train` uses: all, or the first `max_devices_per_host`."""
+    devices = jax.local_devices()
+    return devices[:max_devices_per_host] if max_devices_per_host else devices
+
+
+def setup(algo: str, env, config, network_kwargs: dict, devices: int):
+    """`config` validated for `devices`; the training env vmapped with its auto-reset, and `algo`'s networks with
+    the observation normaliser where the config asks for it."""
+    config.validate(devices)
+    normalize = running_statistics.normalize if config.normalize_observations else (lambda x, y: x)
+    network = checkpoint.network_factory(algo, **network_kwargs)(
+        env.observation_size, env.action_size, preprocess_observations_fn=normalize
+    )
+    return wrap_for_training(env, env.episode_length), network
+
+
+def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -> jax.Array:
+    """(episodes,) total rewards of `act(obs, key) -> (action, extras)` on the brax env `eval_env`'s core."""
+
+    def episode(k):
+        k_env, k_act = jax.random.split(k)
+        return rollout(eval_env.core, stateless(lambda obs: act(obs, k_act)[0]), k_env)[0].total_reward
+
+    return jax.vmap(episode)(jax.random.split(key, episodes))
+
+
+def make_train(make_trainer: Callable[..., Trainer], env, eval_env, config, network_kwargs: dict) -> Callable:
+    """`train(key) -> (state, metrics per update)` on one device: jittable and vmappable over keys.
+
+    `make_trainer(env, eval_env, config, network_kwargs, devices)` is a trainer module's (`ppo`, `sac`, `apg`).
+    """
+    trainer = make_trainer(env, eval_env, config, network_kwargs, 1)
+    num_updates = config.num_epochs * config.updates_per_eval
+
+    def train(key: jax.Array):
+        def on_device(key):
+            state = trainer.init(key, jnp.zeros((), jnp.int32), None)
+            return jax.lax.scan(lambda s, _: trainer.update(s), state, None, length=num_updates)
+
+        # a device axis of one, so the collectives of `update` have an axis to reduce over
+        out = jax.vmap(on_device, axis_name=DEVICE_AXIS)(key[None])
+        return jax.tree.map(lambda x: x[0], out)
+
+    return train
+
+
+def fit(
+    make_trainer: Callable[..., Trainer],
+    env,
+    eval_env,
+    config,
+    network_kwargs: dict,
+    seeds: list[int],
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    initial_params: tuple | None = None,
+) -> TrainResult:
+    """`train` of `make_trainer(env, eval_env, config, network_kwargs, devices)` over the local devices."""
+    devices = local_devices(config.max_devices_per_host)
+    trainer = make_trainer(env, eval_env, config, network_kwargs, len(devices))
+    return train(trainer, Schedule.of(config), seeds, devices, progress, initial_params)
+
+
+def train(
+    trainer: Trainer,
+    schedule: Schedule,
+    seeds: list[int],
+    devices: list[jax.Device],
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    initial_params: tuple | None = None,
+) -> TrainResult:
+    """Trains every seed at once over `devices`; `progress(entry)` after each evaluation.
+
+    `initial_params` (a checkpoint's params) starts every seed from those networks (resume, `trainer.init`). Only
+    this process's devices take part: in a `jax.distributed` run each process trains seeds of its own with no
+    collective across processes (`python -m train` gathers them, `train.distributed`).
+    """
+    seed_keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    device_index = jnp.arange(len(devices), dtype=jnp.int32)
+
+    def init(device):
+        return jax.vmap(trainer.init, in_axes=(0, None, None))(seed_keys, device, initial_params)
+
+    states = jax.pmap(init, axis_name=DEVICE_AXIS, devices=devices)(device_index)
+
+    def epoch(states):
+        def one_seed(state):
+            state, metrics = jax.lax.scan(lambda s, _: trainer.update(s), state, None, length=schedule.updates_per_eval)
+            return state, jax.tree.map(jnp.mean, metrics)
+
+        return jax.vmap(one_seed)(states)
+
+    epoch = jax.pmap(epoch, axis_name=DEVICE_AXIS, devices=devices, donate_argnums=0)
+    eval_key = jax.random.PRNGKey(0)
+
+    @jax.jit
+    def evaluate(states):
+        first_device = jax.tree.map(lambda x: x[0], states)
+        return jax.vmap(trainer.evaluate, in_axes=(0, None))(first_device, eval_key)
+
+    @jax.jit
+    def checkpoint_params(states):
+        return jax.vmap(trainer.params)(jax.tree.map(lambda x: x[0], states))
+
+    start = time.perf_counter()
+    history: list[dict[str, Any]] = []
+
+    def report(steps: int, rewards: jax.Array, metrics: dict[str, Any], sps: float) -> None:
+        entry = {
+            "env_steps": steps,
+            "wall_s": time.perf_counter() - start,
+            "eval_rewards": jax.device_get(rewards).tolist(),
+            "sps": sps,
+            **{f"training/{k}": jax.device_get(v).mean(axis=0).tolist() for k, v in metrics.items()},
+        }
+        history.append(entry)
+        if progress is not None:
+            progress(entry)
+
+    def learned(states) -> list[tuple]:
+        every = jax.device_get(checkpoint_params(states))
+        return [jax.tree.map(operator.itemgetter(i), every) for i in range(len(seeds))]
+
+    best_reward = [-math.inf] * len(seeds)
+    best_params: list[tuple | None] = [None] * len(seeds)
+    best_steps = [0] * len(seeds)
+
+    def keep_best(steps: int, rewards: jax.Array) -> None:
+        means = jax.device_get(rewards).mean(axis=-1)
+        improved = [i for i, m in enumerate(means) if m > best_reward[i]]
+        if improved:
+            current = learned(states)
+            for i in improved:
+                best_reward[i], best_params[i], best_steps[i] = float(means[i]), current[i], steps
+
+    steps_per_epoch = schedule.updates_per_eval * schedule.steps_per_update
+    rewards = evaluate(states)
+    report(schedule.initial_steps, rewards, {}, math.nan)
+    keep_best(schedule.initial_steps, rewards)
+    for epoch_index in range(schedule.num_epochs):
+        tic = time.perf_counter()
+        states, metrics = epoch(states)
+        rewards = jax.block_until_ready(evaluate(states))
+        sps = steps_per_epoch * len(seeds) / (time.perf_counter() - tic)
+        steps = schedule.initial_steps + (epoch_index + 1) * steps_per_epoch
+        report(steps, rewards, metrics, sps)
+        keep_best(steps, rewards)
+    return TrainResult(params=learned(states), best_params=best_params, best_steps=best_steps, history=history)

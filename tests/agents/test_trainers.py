@@ -1,0 +1,99 @@
+"""The three trainers on tiny budgets: they learn, their seeds train as alone, one trace, resume from params."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from quadsim_jax import make
+from quadsim_jax.adapters.brax import BraxQuadSimEnv
+from quadsim_jax.agents import apg, driver, ppo, sac
+from quadsim_jax.agents.configs import APGConfig, PPOConfig, SACConfig
+
+STRUCTURE = {"odd_policy": True, "per_axis_policy": True}
+TRAINERS = {
+    "ppo": (
+        ppo,
+        PPOConfig(
+            num_timesteps=16 * 4 * 8 * 40, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
+            num_updates_per_batch=2, num_evals=4,
+        ),
+        {"policy_hidden_layer_sizes": (8,), "value_hidden_layer_sizes": (16, 16), "activation": jax.nn.swish},
+    ),
+    "sac": (
+        sac,
+        SACConfig(
+            num_timesteps=256 + 16 * 600, num_envs=16, min_replay_size=256, batch_size=64, grad_updates_per_step=4,
+            learning_rate=3e-3, num_evals=4,
+        ),
+        {"hidden_layer_sizes": (16, 16), "activation": jax.nn.relu},
+    ),
+    "apg": (
+        apg,
+        APGConfig(num_timesteps=16 * 16 * 60, num_envs=16, horizon_length=16, num_evals=4, learning_rate=1e-2),
+        {"hidden_layer_sizes": (8, 8), "activation": jax.nn.elu},
+    ),
+}  # fmt: skip
+TRAIN_ENV = {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 1.0}
+# The final battery cost, at most this share of zero torque's. PPO learns too slowly per env step for a budget
+# this small: its learning test is tests/train/test_brax_agents.py::test_short_ppo_run_learns.
+LEARNED = {"sac": 0.6, "apg": 0.4}
+
+
+def _envs():
+    env = BraxQuadSimEnv(make(**TRAIN_ENV))
+    validation = BraxQuadSimEnv(make(**{**TRAIN_ENV, "reference_mode": "random", "terminate_on_soft_limit": True}))
+    return env, validation
+
+
+def _train(trainer, config, seeds) -> driver.TrainResult:
+    """`trainer` over `seeds` on one device, as `<algo>.train` runs it."""
+    return driver.train(trainer, driver.Schedule.of(config), seeds, driver.local_devices(1))
+
+
+def _distance(a, b) -> float:
+    return sum(float(np.sum(np.abs(x - y))) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", list(TRAINERS))
+def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from_params(algo):
+    module, config, network = TRAINERS[algo]
+    network = {**network, **STRUCTURE}
+    env, validation = _envs()
+    trainer = module.make_trainer(env, validation, config, network)
+    traces = []
+
+    def update(state):
+        traces.append(1)
+        return trainer.update(state)
+
+    together = _train(trainer._replace(update=update), config, [3, 4])
+    assert len(together.history) == config.num_evals and len(traces) == 1  # every epoch and seed: one compiled update
+
+    # It learns (the final battery cost well under zero torque's).
+    if algo in LEARNED:
+        zero = jax.jit(driver.validation_returns, static_argnums=(0, 1, 3))(
+            validation, lambda obs, key: (jnp.zeros(3), {}), jax.random.PRNGKey(0), config.num_eval_envs
+        )
+        final = np.mean(together.history[-1]["eval_rewards"], axis=-1)
+        assert np.all(final > LEARNED[algo] * float(np.mean(zero))), (final, np.mean(zero))
+
+    # Seed 4 alone ends where it ended beside seed 3, up to float32 drift (XLA vectorises a batch of 2 seeds
+    # differently from 1, and thousands of gradient steps carry the last bits on), far below seed 3's distance.
+    alone = _train(trainer, config, [4])
+    drift = _distance(together.params[1], alone.params[0])
+    assert drift < 0.02 * _distance(together.params[1], together.params[0]), drift
+
+    # Initial params start a seed from the checkpoint: its networks, normaliser and validation returns.
+    params = together.params[1]
+    init = jax.vmap(trainer.init, in_axes=(0, None, None), axis_name=driver.DEVICE_AXIS)  # a device axis of one
+    state = jax.tree.map(lambda x: x[0], init(jax.random.PRNGKey(9)[None], 0, params))
+    started = trainer.params(state)
+    assert _distance(started[1:], params[1:]) == 0.0
+    if algo == "sac":  # the replay prefill goes on updating the checkpoint's normaliser, as brax's SAC does
+        assert int(started[0].count) == int(params[0].count) + config.prefill_steps
+        return
+    assert _distance(started[0], params[0]) == 0.0
+    returns = jax.jit(trainer.evaluate)(state, jax.random.PRNGKey(0))  # the driver's validation key
+    np.testing.assert_allclose(returns, together.history[-1]["eval_rewards"][1], rtol=1e-5)
