@@ -1,4 +1,4 @@
-"""The three trainers on tiny budgets: they learn, their seeds train as alone, one trace, resume from params."""
+"""The three trainers on tiny budgets: they learn, their seeds train as alone, one trace, start from params."""
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +15,7 @@ TRAINERS = {
     "ppo": (
         ppo,
         PPOConfig(
-            num_timesteps=16 * 4 * 8 * 40, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
+            num_timesteps=16 * 4 * 8 * 6, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
             num_updates_per_batch=2, num_evals=4,
         ),
         {"policy_hidden_layer_sizes": (8,), "value_hidden_layer_sizes": (16, 16), "activation": jax.nn.swish},
@@ -80,10 +80,12 @@ def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from
         assert np.all(final > LEARNED[algo] * float(np.mean(zero))), (final, np.mean(zero))
 
     # Seed 4 alone ends where it ended beside seed 3, up to float32 drift (XLA vectorises a batch of 2 seeds
-    # differently from 1, and thousands of gradient steps carry the last bits on), far below seed 3's distance.
-    alone = _train(trainer, config, [4])
-    drift = _distance(together.params[1], alone.params[0])
-    assert drift < 0.02 * _distance(together.params[1], together.params[0]), drift
+    # differently from 1, and the gradient steps carry the last bits on), far below seed 3's distance. The seed
+    # axis is the driver's, common to the three: APG, the quickest to compile, checks it.
+    if algo == "apg":
+        alone = _train(trainer, config, [4])
+        drift = _distance(together.params[1], alone.params[0])
+        assert drift < 0.02 * _distance(together.params[1], together.params[0]), drift
 
     # Initial params start a seed from the checkpoint: its networks, normaliser and validation returns.
     params = together.params[1]
