@@ -85,12 +85,10 @@ def session(args: argparse.Namespace) -> Iterator[None]:
     """`initialize(args)`, then, in a multi-process run, the command runs with `jax.process_count()` 1,
     `jax.process_index()` 0, `jax.devices()` this process's devices and `jax.pmap` over them by default.
 
-    brax's SAC and APG trainers read these to split one training over every process (their envs, replay buffer
-    and keys per process, a `pmap` over every process's devices, a cross-process barrier at the end), and orbax
-    to make every process take part in each checkpoint's save and load. Here each process trains seeds of its
-    own and process 0 alone saves and loads, so they must see one process, as when it runs alone (a seed then
-    trains as in a one-process run); only this module's functions (`process_index`, `gather`, ...) know the
-    others.
+    orbax reads these to make every process take part in each checkpoint's save and load, and a `pmap` given
+    no devices would span every process's. Here each process trains seeds of its own and process 0 alone saves
+    and loads, so they must see one process, as when it runs alone (a seed then trains as in a one-process run);
+    only this module's functions (`process_index`, `gather`, ...) know the others.
     """
     global _process
     initialize(args)
