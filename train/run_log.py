@@ -8,7 +8,6 @@ import pathlib
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from quadsim_jax.evaluation import statistics
 
@@ -19,13 +18,6 @@ def eval_summary(rewards: Any) -> tuple[float, float, int]:
     """Mean, Student-t 95 % CI half-width and count of one evaluation's (finite) episode rewards."""
     mean, low, high = statistics.mean_ci(rewards)
     return mean, (high - low) / 2, int(np.isfinite(np.asarray(rewards, np.float64)).sum())
-
-
-def ci95_from_std(std: float, n: int) -> float:
-    """Student-t 95 % CI half-width of a mean from a sample's (population) standard deviation and size."""
-    if n < 2 or not math.isfinite(std):
-        return math.nan
-    return float(stats.t.ppf(0.975, n - 1) * std * math.sqrt(n / (n - 1)) / math.sqrt(n))
 
 
 class RunLog:

@@ -109,13 +109,10 @@ def make_trainer(
         )
         return new, metrics
 
-    def evaluate(state: TrainState, key: jax.Array) -> jax.Array:
-        act = make_policy((state.normalizer_params, state.policy_params), deterministic=config.deterministic_eval)
-        return driver.validation_returns(eval_env, act, key, config.num_eval_envs)
-
     def params(state: TrainState) -> tuple:
         return state.normalizer_params, state.policy_params
 
+    evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
 
 

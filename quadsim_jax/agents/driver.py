@@ -88,6 +88,17 @@ def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -
     return jax.vmap(episode)(jax.random.split(key, episodes))
 
 
+def policy_evaluator(make_policy: Callable, params: Callable[[Any], tuple], eval_env, config) -> Callable:
+    """`evaluate(state, key)` of a trainer: the validation returns of the policy `make_policy(params(state)[:2])`
+    (normaliser and policy params), its mean action where `config.deterministic_eval`."""
+
+    def evaluate(state, key: jax.Array) -> jax.Array:
+        act = make_policy(params(state)[:2], deterministic=config.deterministic_eval)
+        return validation_returns(eval_env, act, key, config.num_eval_envs)
+
+    return evaluate
+
+
 def make_train(make_trainer: Callable[..., Trainer], env, eval_env, config, network_kwargs: dict) -> Callable:
     """`train(key) -> (state, metrics per update)` on one device: jittable and vmappable over keys.
 

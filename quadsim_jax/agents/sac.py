@@ -175,13 +175,10 @@ def make_trainer(
         state, metrics = jax.lax.scan(lambda s, batch: sgd_step(s, *batch), state, (minibatches, keys))
         return state.replace(key=key), jax.tree.map(jnp.mean, metrics)
 
-    def evaluate(state: TrainState, key: jax.Array) -> jax.Array:
-        act = make_policy((state.normalizer_params, state.policy_params), deterministic=config.deterministic_eval)
-        return driver.validation_returns(eval_env, act, key, config.num_eval_envs)
-
     def params(state: TrainState) -> tuple:
         return state.normalizer_params, state.policy_params
 
+    evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
 
 
