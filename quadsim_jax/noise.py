@@ -5,6 +5,10 @@ minor axis is that tiny n, which XLA:CPU vectorises poorly. Here every hash bloc
 (a batch axis of its own under `vmap`). The words are those of `jax.random.split(key, blocks)` with
 threefry's partitionable counters (JAX's default): block 0 is the next key, the others' words become
 uniforms and normals exactly as `jax.random.uniform` and `jax.random.normal` map bits.
+
+The hash is written out round by round (`threefry2x32`): on a CPU, JAX lowers its threefry primitive to a
+rolled loop, a pass over memory per round. The words and the normals each pass an optimisation barrier, so
+XLA computes them once rather than again inside every consumer of the noise.
 """
 
 from __future__ import annotations
@@ -12,12 +16,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.extend.random import threefry2x32_p
 
 THREEFRY = "threefry2x32"  # the key implementation whose hash the draw reproduces
 _MANTISSA_BITS = 23
 _ONE_BITS = np.uint32(0x3F800000)  # float32 1.0
 _LOW = np.nextafter(np.float32(-1.0), np.float32(0.0))  # jax.random.normal's open lower bound
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))  # Threefry-2x32's rotation constants, alternating by 4 rounds
+_PARITY = np.uint32(0x1BD11BDA)  # Threefish's key-schedule parity constant
 
 
 def next_key_and_normals(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
@@ -27,11 +32,24 @@ def next_key_and_normals(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
         key, sub = jax.random.split(key)
         return key, jax.random.normal(sub, (n,))
     data = jax.random.key_data(key) if typed else key
-    blocks = [threefry2x32_p.bind(data[0], data[1], np.uint32(0), np.uint32(i)) for i in range(1 + (n + 1) // 2)]
+    blocks = [threefry2x32(data[0], data[1], np.uint32(0), np.uint32(i)) for i in range(1 + (n + 1) // 2)]
     next_data = jnp.stack(blocks[0])
-    words = [w for block in blocks[1:] for w in block][:n]
-    normals = jnp.stack([standard_normal(w) for w in words])
+    words = jax.lax.optimization_barrier(jnp.stack([w for block in blocks[1:] for w in block][:n]))
+    normals = jax.lax.optimization_barrier(jnp.stack([standard_normal(w) for w in words]))
     return (jax.random.wrap_key_data(next_data, impl=jax.random.key_impl(key)) if typed else next_data), normals
+
+
+def threefry2x32(k0: jax.Array, k1: jax.Array, c0: jax.Array, c1: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Threefry-2x32 with 20 rounds of uint32 key (k0, k1) on counter (c0, c1), as straight-line arithmetic."""
+    schedule = (k0, k1, k0 ^ k1 ^ _PARITY)
+    x0, x1 = c0 + schedule[0], c1 + schedule[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x0 = x0 + x1
+            x1 = ((x1 << np.uint32(r)) | (x1 >> np.uint32(32 - r))) ^ x0
+        x0 = x0 + schedule[(i + 1) % 3]
+        x1 = x1 + schedule[(i + 2) % 3] + np.uint32(i + 1)
+    return x0, x1
 
 
 def standard_normal(word: jax.Array) -> jax.Array:

@@ -1,4 +1,5 @@
-"""The step's noise draw against JAX's own split, a NumPy/SciPy restatement of the bit mapping, and statistics."""
+"""The step's noise draw against Threefry's published test vectors, JAX's own split, a NumPy/SciPy restatement of
+the bit mapping, and statistics."""
 
 import jax
 import jax.numpy as jnp
@@ -6,9 +7,23 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
-from quadsim_jax.noise import next_key_and_normals
+from quadsim_jax.noise import next_key_and_normals, threefry2x32
 
 N = 12
+
+
+# Known-answer vectors of Threefry-2x32-20 from Random123 (Salmon et al. 2011, kat_vectors): key, counter, output.
+THREEFRY_KAT = [
+    ((0x00000000, 0x00000000), (0x00000000, 0x00000000), (0x6B200159, 0x99BA4EFE)),
+    ((0xFFFFFFFF, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF), (0x1CB996FC, 0xBB002BE7)),
+    ((0x13198A2E, 0x03707344), (0x243F6A88, 0x85A308D3), (0xC4923A9C, 0x483DF7A0)),
+]
+
+
+@pytest.mark.parametrize(("key", "counter", "expected"), THREEFRY_KAT)
+def test_threefry_matches_the_published_test_vectors(key, counter, expected):
+    out = jax.jit(threefry2x32)(*map(np.uint32, key + counter))
+    assert tuple(int(w) for w in out) == expected
 
 
 def _data(key):
