@@ -67,6 +67,15 @@ def batched_api_rows(batches, num_steps: int, devices: int) -> list[dict[str, An
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def plain_one_core_row(batch: int, options: dict[str, Any]) -> dict[str, Any] | None:
+    """`throughput.measure` of the plain scan in a fresh process pinned to one core (None where the OS cannot pin)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cmd = [sys.executable, "-m", "benchmarks.goals", "--one-core", str(batch), "--options", json.dumps(options)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def run(quick: bool = False, log=print) -> dict[str, Any]:
     """Every goal's measurement, the ratios and whether each goal is met."""
     from benchmarks import paper_baseline, throughput
@@ -83,6 +92,12 @@ def run(quick: bool = False, log=print) -> dict[str, Any]:
     for variant in ("nonlinear-deterministic", "nonlinear-stochastic"):
         results[variant] = throughput.measure(variant, ratio_batch, **options)
         log(f"{variant}, {ratio_batch} envs: {results[variant]['steps_per_s'] / 1e6:.2f} M/s")
+    results["plain_vmap_one_core"] = plain_one_core_row(ratio_batch, options)
+    if results["plain_vmap_one_core"]:
+        log(
+            f"plain vmap scan pinned to one core, {ratio_batch} envs: "
+            f"{results['plain_vmap_one_core']['steps_per_s'] / 1e6:.2f} M/s"
+        )
     devices = os.cpu_count() or 1
     batches = (64, 128) if quick else API_BATCHES
     results["batched_api"] = batched_api_rows(batches, 10 if quick else 250, devices)
@@ -118,7 +133,15 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/benchmarks"))
     parser.add_argument("--api-batches", type=int, nargs="*", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=250, help=argparse.SUPPRESS)
+    parser.add_argument("--one-core", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--options", default="{}", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.one_core:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # before JAX sizes its thread pool
+        from benchmarks import throughput
+
+        print(json.dumps(throughput.measure("nonlinear-deterministic", args.one_core, **json.loads(args.options))))
+        return
     if args.api_batches:
         print(json.dumps([measure_batched_api(b, args.steps) for b in args.api_batches]))
         return

@@ -37,6 +37,8 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     }
     assert all(g["measured"] > 0 and isinstance(g["met"], bool) for g in goals.values())
     assert [r["devices"] for r in results["goals"]["batched_api"]] == [results["machine"]["cpu_count"]] * 2
+    one_core = results["goals"]["plain_vmap_one_core"]
+    assert one_core is None or (one_core["steps_per_s"] > 0 and one_core["finite_fraction"] == 1.0)
     assert results["paper_baseline_lean"]["steps_per_s"] > 0 and results["roofline"]["matmul"]["gflops"] > 0
     assert results["speedup_vs_paper"]["best_sharded"] > 0 and results["speedup_vs_paper_lean"]["one_env"] > 0
     sharded = results["sharding"]["rows"]
