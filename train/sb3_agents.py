@@ -154,6 +154,7 @@ def validation_callback(algo: str, args: argparse.Namespace, log: RunLog):
 def train_agent(algo: str, args: argparse.Namespace, log: RunLog) -> tuple[Any, dict[str, Any]]:
     """Trains one agent with SB3 defaults on the VecEnv; returns the model and a training summary."""
     import stable_baselines3
+    from stable_baselines3.common.logger import Logger
 
     from quadsim_jax.adapters.sb3 import QuadSimVecEnv
 
@@ -161,6 +162,8 @@ def train_agent(algo: str, args: argparse.Namespace, log: RunLog) -> tuple[Any, 
     venv.seed(args.seed)
     algorithm = getattr(stable_baselines3, ALGORITHMS[algo])
     model = algorithm("MlpPolicy", venv, seed=args.seed, device=args.device)
+    # SB3's default logger makes an empty /tmp/SB3-<time> folder per run even when it writes nothing (verbose 0).
+    model.set_logger(Logger(folder=None, output_formats=[]))
     start = time.perf_counter()
     print(f"{algo}: training {args.timesteps:,d} steps...", flush=True)
     callback = validation_callback(algo, args, log)

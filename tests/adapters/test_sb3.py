@@ -1,6 +1,7 @@
 """SB3 adapter: SB3's checker, agreement with DummyVecEnv, the VecEnv interface, a short PPO run, the CLI."""
 
 import os
+import tempfile
 import warnings
 
 import jax
@@ -93,7 +94,8 @@ def test_vec_env_interface():
         env.step(np.zeros((3, 3), np.float32))
 
 
-def test_short_ppo_run_through_the_vec_env():
+def test_short_ppo_run_through_the_vec_env(monkeypatch, tmp_path):
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's default logger makes a folder even when silent
     env = VecMonitor(QuadSimVecEnv(8, nonlinear=True, stochastic=True, t_end=1.0))
     model = sb3.PPO("MlpPolicy", env, n_steps=128, batch_size=256, n_epochs=2, seed=0, device="cpu")
     model.learn(total_timesteps=3072)
@@ -118,13 +120,17 @@ def test_sb3_policy_runs_predict_under_jit_and_vmap():
 
 
 @pytest.mark.slow
-def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path):
+def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path, monkeypatch):
     from train.sb3_agents import main
 
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))  # where SB3's default logger would make its folder
     out = tmp_path / "sb3"
     argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(out)]
     argv += ["--no-progress-bar"]
     assert main("sb3", argv + ["--timing-repeats", "1"]) == 0
+    assert not list(temp.iterdir())  # a run leaves nothing outside its folder
     for name in (
         "a2c.zip",
         "comparison.md",
