@@ -6,10 +6,11 @@ import importlib
 import os
 import sys
 
-# PPO on a CPU trains on two host devices, one per core. A fixed count, not the core count, so a seed gives the
-# same run on any CPU; a count already in XLA_FLAGS wins. XLA reads the flag when its CPU backend starts, so it
-# is set here, before any JAX import.
-CPU_DEVICES = {"ppo": 2, "study": 2}
+# Training on a CPU runs on two host devices, one per core, for every trainer and the study alike (so a trainer's
+# command runs the study's program). A fixed count, not the core count, so a seed gives the same run on any CPU;
+# a count already in XLA_FLAGS wins. XLA reads the flag when its CPU backend starts, so it is set here, before
+# any JAX import.
+CPU_DEVICES = {"ppo": 2, "sac": 2, "apg": 2, "study": 2}
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
 
 COMMANDS = {
