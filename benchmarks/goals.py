@@ -62,17 +62,20 @@ def batched_api_rows(batches, num_steps: int, devices: int) -> list[dict[str, An
     flags = f"--xla_force_host_platform_device_count={devices} --xla_cpu_multi_thread_eigen=false"
     env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flags}".strip()
     env["JAX_PLATFORMS"] = "cpu"
-    cmd = [sys.executable, "-m", "benchmarks.goals", "--api-batches", *map(str, batches), "--steps", str(num_steps)]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return _in_fresh_process(["--api-batches", *map(str, batches), "--steps", str(num_steps)], env)
 
 
 def plain_one_core_row(batch: int, options: dict[str, Any]) -> dict[str, Any] | None:
     """`throughput.measure` of the plain scan in a fresh process pinned to one core (None where the OS cannot pin)."""
     if not hasattr(os, "sched_setaffinity"):
         return None
-    cmd = [sys.executable, "-m", "benchmarks.goals", "--one-core", str(batch), "--options", json.dumps(options)]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=True)
+    return _in_fresh_process(["--one-core", str(batch), "--options", json.dumps(options)])
+
+
+def _in_fresh_process(args: list[str], env: dict[str, str] | None = None) -> Any:
+    """The JSON line `python -m benchmarks.goals ARGS` prints last, run in a fresh process with `env`."""
+    cmd = [sys.executable, "-m", "benchmarks.goals", *args]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
