@@ -70,6 +70,7 @@ SAC_HELP = {
     "num_envs": "parallel training envs per seed (split across local devices)",
     "learning_rate": "Adam learning rate of the actor and the critic",
     "alpha_learning_rate": "Adam learning rate of the temperature",
+    "target_entropy": "policy entropy the temperature steers toward (nats; lower: less exploration noise)",
     "discounting": "discount factor per control step",
     "reward_scaling": "factor on the reward seen by the learner",
     "batch_size": "transitions per gradient step",
@@ -87,6 +88,7 @@ SAC_NETWORK: dict[str, tuple[Any, str]] = {
     "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
     "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
     **POLICY_STRUCTURE,
+    "per_axis_critic": (False, "Q as a sum over the axes of one MLP of each axis' errors and action (the cost is)"),
 }
 APG_HELP = {
     "num_timesteps": "env steps to train for (per seed)",
@@ -249,6 +251,8 @@ def network_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
     """Keyword arguments of the network factory for `algo`, the activation as its name."""
     kwargs: dict[str, Any] = {name: tuple(hyper[name]) for name in NETWORK_FLAGS[algo]}
     kwargs.update({name: hyper[name] for name in STRUCTURE_FLAGS})
+    if algo == "sac":
+        kwargs.update(per_axis_critic=hyper["per_axis_critic"])
     if algo == "ppo":
         kwargs.update(distribution_type=hyper["distribution"])
         if hyper["distribution"] == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]

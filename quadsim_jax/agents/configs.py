@@ -139,6 +139,7 @@ class SACConfig(TrainerConfig):
     num_envs: int = 128
     learning_rate: float = 1e-3
     alpha_learning_rate: float = 3e-4
+    target_entropy: float = -1.5  # of the 3-action policy; brax's -0.5 per action
     discounting: float = 0.98
     reward_scaling: float = 10.0
     batch_size: int = 256
@@ -160,6 +161,8 @@ class SACConfig(TrainerConfig):
                 f"max_replay_size must hold the prefill and one more step ({self.prefill_steps + self.num_envs}); "
                 f"got {self.max_replay_size}"
             )
+        if not math.isfinite(self.target_entropy):
+            raise ValueError(f"target_entropy must be finite; got {self.target_entropy}")
         if (self.batch_size * self.grad_updates_per_step) % devices:
             raise ValueError(
                 f"batch_size * grad_updates_per_step must be a multiple of the {devices} devices; got "

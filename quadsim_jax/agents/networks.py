@@ -69,6 +69,26 @@ class PerAxisMLP(linen.Module):
         return out[..., 0], jnp.broadcast_to(std, out.shape[:-1])
 
 
+class PerAxisQ(linen.Module):
+    """(..., 6) errors and (..., 3) actions -> (..., n_critics) values, each the sum over the axes of one MLP of
+    that axis' angle error, rate error and action (with a one-hot axis input)."""
+
+    hidden_layer_sizes: Sequence[int]
+    activation: Any
+    kernel_init: Any
+    n_critics: int = 2
+
+    @linen.compact
+    def __call__(self, obs: jax.Array, actions: jax.Array):
+        axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
+        inputs = jnp.concatenate([jnp.stack([obs[..., 0::2], obs[..., 1::2], actions], axis=-1), axis], axis=-1)
+        critics = [
+            _networks.MLP(list(self.hidden_layer_sizes) + [1], self.activation, self.kernel_init)(inputs)
+            for _ in range(self.n_critics)
+        ]
+        return jnp.sum(jnp.concatenate(critics, axis=-1), axis=-2)  # (..., 3, n_critics) summed over the axes
+
+
 def make_ppo_networks(
     observation_size: int,
     action_size: int,
@@ -94,12 +114,21 @@ def make_sac_networks(
     odd_policy: bool = False,
     per_axis_policy: bool = False,
     anchored_policy: bool = False,
+    per_axis_critic: bool = False,
     **kwargs: Any,
 ):
-    """brax's `make_sac_networks`, with the policy made odd, per-axis and/or anchored as asked."""
+    """brax's `make_sac_networks`, with the policy made odd, per-axis and/or anchored and the critic per-axis as
+    asked."""
     base = _sac_networks.make_sac_networks(observation_size, action_size, **kwargs)
     flags = odd_policy, per_axis_policy, anchored_policy
-    return _replace_policy(base, observation_size, action_size, flags, kwargs, (256, 256), linen.relu)
+    base = _replace_policy(base, observation_size, action_size, flags, kwargs, (256, 256), linen.relu)
+    if per_axis_critic:
+        if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
+            raise ValueError(
+                f"per_axis_critic needs 6 observations and 3 actions; got {observation_size}, {action_size}"
+            )
+        base = base.replace(q_network=_per_axis_q_network(_flat_size(observation_size), action_size, **kwargs))
+    return base
 
 
 def make_apg_networks(
@@ -182,6 +211,29 @@ def _per_axis_policy(
     )
 
 
+def _per_axis_q_network(
+    observation_size: int,
+    action_size: int,
+    preprocess_observations_fn=_types.identity_observation_preprocessor,
+    hidden_layer_sizes: Sequence[int] = (256, 256),
+    activation=linen.relu,
+    q_network_kernel_init_fn=jax.nn.initializers.lecun_uniform,
+    q_network_kernel_init_kwargs=None,
+    **_: Any,
+):
+    module = PerAxisQ(
+        hidden_layer_sizes=tuple(hidden_layer_sizes),
+        activation=activation,
+        kernel_init=q_network_kernel_init_fn(**(q_network_kernel_init_kwargs or {})),
+    )
+
+    def apply(processor_params, q_params, obs, actions):
+        return module.apply(q_params, preprocess_observations_fn(obs, processor_params), actions)
+
+    dummy_obs, dummy_action = jnp.zeros((1, observation_size)), jnp.zeros((1, action_size))
+    return _networks.FeedForwardNetwork(init=lambda key: module.init(key, dummy_obs, dummy_action), apply=apply)
+
+
 def _scale_output_layer(params, scale: float):
     """`params` of a `PerAxisMLP` with its output layer's kernel multiplied by `scale`."""
     if scale == 1.0:
@@ -218,7 +270,14 @@ def _anchored(policy, action_size: int, observation_size: int):
 
 for _factory, _base in (
     (make_ppo_networks, _ppo_networks.make_ppo_networks),
-    (make_sac_networks, _sac_networks.make_sac_networks),
     (make_apg_networks, _apg_networks.make_apg_networks),
 ):
     _brax_compat.with_keyword_signature(_factory, _base, odd_policy=False, per_axis_policy=False, anchored_policy=False)
+_brax_compat.with_keyword_signature(
+    make_sac_networks,
+    _sac_networks.make_sac_networks,
+    odd_policy=False,
+    per_axis_policy=False,
+    anchored_policy=False,
+    per_axis_critic=False,
+)

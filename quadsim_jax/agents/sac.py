@@ -60,9 +60,10 @@ def make_trainer(
     alpha_optimizer = optax.adam(config.alpha_learning_rate)
     policy_optimizer = optax.adam(config.learning_rate)
     q_optimizer = optax.adam(config.learning_rate)
-    alpha_loss, critic_loss, actor_loss = sac_losses.make_losses(
+    _, critic_loss, actor_loss = sac_losses.make_losses(
         network, config.reward_scaling, config.discounting, env.action_size
     )
+    alpha_loss = temperature_loss(network, config.target_entropy)
     alpha_update = gradients.gradient_update_fn(alpha_loss, alpha_optimizer, pmap_axis_name=DEVICE_AXIS)
     critic_update = gradients.gradient_update_fn(critic_loss, q_optimizer, pmap_axis_name=DEVICE_AXIS)
     actor_update = gradients.gradient_update_fn(actor_loss, policy_optimizer, pmap_axis_name=DEVICE_AXIS)
@@ -180,6 +181,18 @@ def make_trainer(
 
     evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
+
+
+def temperature_loss(network: sac_networks.SACNetworks, target_entropy: float):
+    """SAC's temperature loss (Haarnoja et al. 2018, eq. 18) toward `target_entropy`, in brax's signature."""
+    distribution = network.parametric_action_distribution
+
+    def loss(log_alpha, policy_params, normalizer_params, transitions: types.Transition, key: jax.Array):
+        dist_params = network.policy_network.apply(normalizer_params, policy_params, transitions.observation)
+        log_prob = distribution.log_prob(dist_params, distribution.sample_no_postprocessing(dist_params, key))
+        return jnp.mean(jnp.exp(log_alpha) * jax.lax.stop_gradient(-log_prob - target_entropy))
+
+    return loss
 
 
 make_train = functools.partial(driver.make_train, make_trainer)  # (env, eval_env, config, network_kwargs)

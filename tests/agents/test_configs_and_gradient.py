@@ -41,6 +41,7 @@ def test_the_simulator_gradient_matches_central_differences():
         (SACConfig(min_replay_size=600_000), "min_replay_size"),
         (SACConfig(max_replay_size=100), "max_replay_size"),
         (SACConfig(grad_updates_per_step=0), "grad_updates_per_step"),
+        (SACConfig(target_entropy=float("nan")), "target_entropy"),
     ],
 )
 def test_configs_refuse_bad_fields_by_name(config, field):

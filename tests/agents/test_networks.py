@@ -130,3 +130,48 @@ def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, alg
     policy = checkpoint.load_policy(folder)
     act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
     np.testing.assert_allclose(np.asarray(act(obs)), np.tanh(_loc(out)), atol=1e-6)
+
+
+def _q(per_axis_critic):
+    nets = networks.make_sac_networks(
+        6,
+        3,
+        preprocess_observations_fn=running_statistics.normalize,
+        hidden_layer_sizes=(16, 16),
+        per_axis_critic=per_axis_critic,
+    )
+    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
+    normaliser = running_statistics.update(normaliser, 0.7 + 2.0 * jax.random.normal(jax.random.PRNGKey(0), (512, 6)))
+    params = nets.q_network.init(jax.random.PRNGKey(1))
+    return lambda obs, act: np.asarray(nets.q_network.apply(normaliser, params, obs, act))
+
+
+def _swap_roll(x, y):
+    """`x` with its roll entries (angle and rate errors, or the roll action) taken from `y`."""
+    roll = np.arange(x.shape[-1]) < {6: 2, 3: 1}[x.shape[-1]]  # obs [e_phi, e_phidot, ...], action [a_phi, ...]
+    return np.where(roll, y, x)
+
+
+@pytest.mark.parametrize("per_axis_critic", [True, False])
+def test_a_per_axis_critic_is_a_sum_over_the_axes_and_brax_critic_is_not(per_axis_critic):
+    # An additive Q(s, a) = sum_i q(s_i, a_i) meets Q(x) + Q(y) = Q(x with y's roll) + Q(y with x's roll).
+    q = _q(per_axis_critic)
+    k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(3), 4)
+    ox, oy = 2.0 * np.asarray(jax.random.normal(k1, (64, 6))), 2.0 * np.asarray(jax.random.normal(k2, (64, 6)))
+    ax, ay = (
+        np.asarray(jax.random.uniform(k3, (64, 3), minval=-1, maxval=1)),
+        np.asarray(jax.random.uniform(k4, (64, 3), minval=-1, maxval=1)),
+    )
+    lhs = q(ox, ax) + q(oy, ay)
+    rhs = q(_swap_roll(ox, oy), _swap_roll(ax, ay)) + q(_swap_roll(oy, ox), _swap_roll(ay, ax))
+    assert lhs.shape == (64, 2)
+    gap = np.abs(lhs - rhs).max()
+    if per_axis_critic:
+        assert gap < 1e-5 * np.abs(lhs).max()
+    else:
+        assert gap > 1e-3 * np.abs(lhs).max()
+
+
+def test_per_axis_critic_needs_three_axes():
+    with pytest.raises(ValueError, match="per_axis_critic"):
+        networks.make_sac_networks(8, 3, per_axis_critic=True)
