@@ -34,11 +34,12 @@ from quadsim_jax import evaluation
 from quadsim_jax.agents import checkpoint
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
-from quadsim_jax.metrics import METRICS
+from quadsim_jax.metrics import METRICS, SIGNAL_METRICS
 from train import brax_agents, brax_flags, distributed, study_report
 from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
+TABLE3_VARIANT = "linear-deterministic"  # the paper's Table 3: this variant, its signal metrics on phi
 BASELINE = "LQR"
 POLICIES = ("best", "final")
 
@@ -153,6 +154,11 @@ def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
     return result
 
 
+def table3_key(metric: str) -> str:
+    """The per-episode metric the paper's Table 3 reports as `metric`: a signal metric on phi."""
+    return f"{metric}_phi" if metric in SIGNAL_METRICS else metric
+
+
 def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None) -> dict:
     """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
     paper = {m: statistics.summary([p[HEADLINE][m] for p in runs["paper"]]) for m in METRICS}
@@ -169,8 +175,10 @@ def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], tra
     return {
         "kind": kind,
         "variant": HEADLINE,
+        "table3_variant": TABLE3_VARIANT,
         "paper_test": paper,
         "paper_test_by_variant": by_variant,
+        "table3": {m: statistics.summary([p[TABLE3_VARIANT][table3_key(m)] for p in runs["paper"]]) for m in METRICS},
         "robust": {
             "episodes": int(base.size),
             "total_reward": {"mean": mean, "ci95": [low, high]},

@@ -32,11 +32,42 @@ def _cell(entry: dict[str, Any]) -> str:
     return f"{mean:.4g} [{low:.4g}, {high:.4g}]"
 
 
+# Where the paper's PPO row is the bar: lower is better, except total reward (higher).
+PAPER_PPO_BAR = {"rise_time": 0.220, "settling_time": 0.960, "overshoot": 0.301, "steady_state_error": 0.052}
+PAPER_PPO_REWARD = -1.340
+
+
+def beats_paper_ppo(table3: dict[str, Any]) -> list[bool]:
+    """Per seed: better than the paper's PPO row on rise, settling, overshoot, steady-state error and reward."""
+    values = {m: np.asarray(table3[m]["values"], np.float64) for m in (*PAPER_PPO_BAR, "total_reward")}
+    better = values["total_reward"] > PAPER_PPO_REWARD
+    for metric, bar in PAPER_PPO_BAR.items():
+        better &= values[metric] < bar
+    return better.tolist()
+
+
+def _table(agents: dict[str, Any], entry: str) -> list[str]:
+    names = list(agents)
+    lines = [
+        "| metric | " + " | ".join(names) + " | " + " | ".join(f"paper {n}" for n in PAPER_TABLE3) + " |",
+        "|---|" + "---|" * (len(names) + len(PAPER_TABLE3)),
+    ]
+    for index, metric in enumerate(METRICS):
+        unit = f" ({UNITS[metric]})" if UNITS[metric] else ""
+        cells = [_cell(agents[n][entry][metric]) for n in names]
+        paper = [f"{row[index]:.4g}" for row in PAPER_TABLE3.values()]
+        lines.append(f"| {metric.replace('_', ' ')}{unit} | " + " | ".join(cells + paper) + " |")
+    return lines
+
+
 def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
-    """Table 3 of the study's agents (mean and 95 % CI) beside the paper's own rows, then the robust battery."""
+    """Table 3 of the study's agents (mean and 95 % CI) beside the paper's own rows, as the paper measures it
+    and on all three axes, then the robust battery."""
     agents = study["agents"]
     settings = study["settings"]
     names = list(agents)
+    table3_variant = next(iter(agents.values()))["table3_variant"]
+    beating = [beats_paper_ppo(agents[n]["table3"]) for n in names]
     lines = [
         "# Study: learned agents against classical controllers",
         "",
@@ -47,18 +78,22 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         + ", ".join(f"{n} {a['policy']}" for n, a in agents.items() if a["kind"] == "learned")
         + " (best: the checkpoint the trainer's held-out validation battery scored highest, never the paper's "
         "test; final: the last).",
-        "Cells: mean [95 % Student-t CI] over seeds (learned) on the paper's step test, "
-        f"{next(iter(agents.values()))['variant']} variant; metrics on phi, theta and psi averaged (see "
-        "metrics.md of any run folder for the definitions). The paper's columns are its single runs (phi only).",
+        "Cells: mean [95 % Student-t CI] over seeds (learned) on the paper's step test (see metrics.md of any "
+        "run folder for the definitions). The paper's columns are its single runs.",
         "",
-        "| metric | " + " | ".join(names) + " | " + " | ".join(f"paper {n}" for n in PAPER_TABLE3) + " |",
-        "|---|" + "---|" * (len(names) + len(PAPER_TABLE3)),
+        f"## Table 3 as the paper measures it: the {table3_variant} variant, metrics on phi",
+        "",
+        *_table(agents, "table3"),
+        "",
+        "| better than the paper's PPO on rise, settling, overshoot, steady-state error and reward (seeds) | "
+        + " | ".join(f"{sum(b)} / {len(b)}" for b in beating)
+        + " |",
+        "",
+        f"## All three axes: the {next(iter(agents.values()))['variant']} variant, metrics on phi, theta and psi "
+        "averaged",
+        "",
+        *_table(agents, "paper_test"),
     ]
-    for index, metric in enumerate(METRICS):
-        unit = f" ({UNITS[metric]})" if UNITS[metric] else ""
-        cells = [_cell(agents[n]["paper_test"][metric]) for n in names]
-        paper = [f"{row[index]:.4g}" for row in PAPER_TABLE3.values()]
-        lines.append(f"| {metric.replace('_', ' ')}{unit} | " + " | ".join(cells + paper) + " |")
     iqms = [a["paper_test"]["total_reward"] for a in agents.values()]
     iqm_cells = [f"{r['iqm']:.4g} {_interval(r['iqm_ci95'])}" for r in iqms]
     lines += ["", "| total reward, interquartile mean [bootstrap 95 % CI] | " + " | ".join(iqm_cells) + " |"]

@@ -4,8 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are
 
-from train import study
+from tests import paper_reference as ref
+from train import study, study_report
 
 TINY_PPO = "ppo=--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
 
@@ -28,6 +30,11 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert ppo["train_seconds"] > 0 and lqr["train_seconds"] is None
     assert lqr["paper_test"]["total_reward"]["mean"] == pytest.approx(-0.928, abs=0.01)  # LQR on the paper's test
     assert (out / "study.png").stat().st_size > 0 and "paper PPO" in (out / "study.md").read_text()
+    rise, overshoot = _lqr_phi_step_response()
+    assert lqr["table3_variant"] == "linear-deterministic"
+    assert lqr["table3"]["rise_time"]["mean"] == pytest.approx(rise, abs=2e-3)
+    assert lqr["table3"]["overshoot"]["mean"] == pytest.approx(overshoot, abs=0.05)
+    assert "Table 3 as the paper measures it" in (out / "study.md").read_text()
     trained = (out / "ppo" / "metrics.json").stat().st_mtime
     capsys.readouterr()
     assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0  # resumed: nothing retrains
@@ -59,3 +66,30 @@ def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one():
     assert study.chosen_checkpoints(metrics, "final") == ("final", ["f0", "f1"])
     none_kept = {"checkpoints": ["f0", "f1"], "best_checkpoints": []}  # e.g. a run whose evaluations all failed
     assert study.chosen_checkpoints(none_kept, "best") == ("final", ["f0", "f1"])
+
+
+def _lqr_phi_step_response(dt: float = 0.02, steps: int = 250) -> tuple[float, float]:
+    """Rise time (s) and overshoot (%) of phi under discrete LQR on the paper's linear test, in numpy: the roll
+    axis' exact ZOH double integrator from pi/4 to 1 rad, the gain from scipy's DARE on the env's Q and R."""
+    b = ref.U_MAX[0] / ref.INERTIA[0]  # rad/s^2 per unit action
+    ad, bd = np.array([[1.0, dt], [0.0, 1.0]]), np.array([[0.5 * b * dt**2], [b * dt]])
+    q, r = np.diag(ref.Q_C[:2] / ref.SOFT[:2] ** 2), np.array([[ref.R_C[0]]])
+    p = solve_discrete_are(ad, bd, q, r)
+    gain = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)[0]
+    x, phi = np.array([np.pi / 4, 0.0]), [np.pi / 4]
+    for _ in range(steps):
+        action = np.clip(gain @ (np.array([1.0, 0.0]) - x), -1.0, 1.0)
+        x = ad @ x + bd[:, 0] * action
+        phi.append(x[0])
+    t, s = np.arange(steps + 1) * dt, (np.array(phi) - np.pi / 4) / (1.0 - np.pi / 4)
+    crossing = [
+        np.interp(level, s[: np.argmax(s >= level) + 1], t[: np.argmax(s >= level) + 1]) for level in (0.1, 0.9)
+    ]
+    return crossing[1] - crossing[0], 100.0 * max(s.max() - 1.0, 0.0)
+
+
+def test_beating_the_paper_ppo_row_needs_every_metric_and_the_reward():
+    row = {"rise_time": 0.2, "settling_time": 0.5, "overshoot": 0.1, "steady_state_error": 0.01, "total_reward": -1.0}
+    seeds = [dict(row), {**row, "overshoot": 0.35}, {**row, "total_reward": -1.5}, {**row, "rise_time": 0.22}]
+    table3 = {m: {"values": [seed[m] for seed in seeds]} for m in row}
+    assert study_report.beats_paper_ppo(table3) == [True, False, False, False]
