@@ -86,9 +86,9 @@ SAC_HELP = {
 }
 SAC_NETWORK: dict[str, tuple[Any, str]] = {
     "activation": ("relu", f"hidden-layer activation, one of {', '.join(ACTIVATIONS)}"),
-    "hidden_layer_sizes": ((64, 64), "policy and Q MLP hidden sizes"),
+    "hidden_layer_sizes": ((32, 32), "policy and Q MLP hidden sizes (per axis: laws of two errors and an action)"),
     **POLICY_STRUCTURE,
-    "per_axis_critic": (False, "Q as a sum over the axes of one MLP of each axis' errors and action (the cost is)"),
+    "per_axis_critic": (True, "Q as a sum over the axes of one MLP of each axis' errors and action, as the cost is"),
 }
 APG_HELP = {
     "num_timesteps": "env steps to train for (per seed)",

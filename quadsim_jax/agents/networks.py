@@ -1,4 +1,4 @@
-"""brax PPO, SAC and APG networks with structural options for the policy (value and Q networks stay brax's).
+"""brax PPO, SAC and APG networks with structural options for the policy and for SAC's critic.
 
 - `odd_policy`: `policy(-obs) = -policy(obs)`. The attitude error dynamics are odd (the linear model
   exactly; the nonlinear one's gyroscopic coupling is second order in the rates), so the ideal controller
@@ -8,12 +8,14 @@
 - `per_axis_policy`: each axis' action from that axis' angle and rate errors only, through one MLP shared
   by the three axes (with a one-hot axis input). The linear model's axes are decoupled, so the full MLP's
   cross-axis inputs only add cross-talk (large theta and psi errors pushing phi).
-
+- `per_axis_critic` (SAC only): Q as the sum over the axes of one MLP of that axis' two errors and action (with a
+  one-hot axis input). The cost is a sum over the axes and the linear model's axes are decoupled, so the value is
+  too; a critic of all nine inputs must learn that separability from data.
 - `anchored_policy`: the action mean minus its value at zero error, `m(obs) - m(0)`: no offset either, at
   one extra network row per batch instead of twice the work, but not odd.
 
-All are off by default here (brax's networks); `python -m train ppo`, `sac` and `apg` turn on the first two
-(see `--help`).
+All are off by default here (brax's networks); `python -m train ppo`, `sac` and `apg` turn on the first two,
+and `sac` the per-axis critic (see `--help`).
 """
 
 from __future__ import annotations
