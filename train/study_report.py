@@ -32,17 +32,16 @@ def _cell(entry: dict[str, Any]) -> str:
     return f"{mean:.4g} [{low:.4g}, {high:.4g}]"
 
 
-# Where the paper's PPO row is the bar: lower is better, except total reward (higher).
-PAPER_PPO_BAR = {"rise_time": 0.220, "settling_time": 0.960, "overshoot": 0.301, "steady_state_error": 0.052}
-PAPER_PPO_REWARD = -1.340
+PAPER_PPO = dict(zip(METRICS, PAPER_TABLE3["PPO"]))
+BAR_METRICS = ("rise_time", "settling_time", "overshoot", "steady_state_error")  # lower is better; reward higher
 
 
 def beats_paper_ppo(table3: dict[str, Any]) -> list[bool]:
     """Per seed: better than the paper's PPO row on rise, settling, overshoot, steady-state error and reward."""
-    values = {m: np.asarray(table3[m]["values"], np.float64) for m in (*PAPER_PPO_BAR, "total_reward")}
-    better = values["total_reward"] > PAPER_PPO_REWARD
-    for metric, bar in PAPER_PPO_BAR.items():
-        better &= values[metric] < bar
+    values = {m: np.asarray(table3[m]["values"], np.float64) for m in (*BAR_METRICS, "total_reward")}
+    better = values["total_reward"] > PAPER_PPO["total_reward"]
+    for metric in BAR_METRICS:
+        better &= values[metric] < PAPER_PPO[metric]
     return better.tolist()
 
 
