@@ -41,6 +41,13 @@ APG_OUTPUT_INIT_SCALE = 0.1  # APG's per-axis policy starts near zero torque, as
 make_inference_fn = _ppo_networks.make_inference_fn  # the inference is brax's: only the policy network differs
 
 
+def _axis_rows(obs: jax.Array, *columns: jax.Array) -> jax.Array:
+    """(..., 3, 2 + len(columns) + 3) rows, one per axis: its angle and rate errors, `columns`' entry for that axis
+    (each (..., 3)) and a one-hot axis."""
+    axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
+    return jnp.concatenate([jnp.stack([obs[..., 0::2], obs[..., 1::2], *columns], axis=-1), axis], axis=-1)
+
+
 class PerAxisMLP(linen.Module):
     """(..., 6) errors [e_phi, e_phidot, ...] -> each axis' action parameters from its own two errors.
 
@@ -56,15 +63,13 @@ class PerAxisMLP(linen.Module):
 
     @linen.compact
     def __call__(self, obs: jax.Array):
-        pairs = jnp.stack([obs[..., 0::2], obs[..., 1::2]], axis=-1)  # (..., 3, 2): angle and rate error
-        axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
         outputs = 2 if self.distribution_type == "tanh_normal" else 1
         mlp = _networks.MLP(
             layer_sizes=list(self.hidden_layer_sizes) + [outputs],
             activation=self.activation,
             kernel_init=self.kernel_init,
         )
-        out = mlp(jnp.concatenate([pairs, axis], axis=-1))  # (..., 3, outputs)
+        out = mlp(_axis_rows(obs))  # (..., 3, outputs)
         if self.distribution_type == "tanh_normal":
             return jnp.concatenate([out[..., 0], out[..., 1]], axis=-1)
         std = _networks.LogParam(self.init_noise_std, size=AXES, name="std_logparam")()
@@ -82,8 +87,7 @@ class PerAxisQ(linen.Module):
 
     @linen.compact
     def __call__(self, obs: jax.Array, actions: jax.Array):
-        axis = jnp.broadcast_to(jnp.eye(AXES, dtype=obs.dtype), obs.shape[:-1] + (AXES, AXES))
-        inputs = jnp.concatenate([jnp.stack([obs[..., 0::2], obs[..., 1::2], actions], axis=-1), axis], axis=-1)
+        inputs = _axis_rows(obs, actions)
         critics = [
             _networks.MLP(list(self.hidden_layer_sizes) + [1], self.activation, self.kernel_init)(inputs)
             for _ in range(self.n_critics)
@@ -125,10 +129,7 @@ def make_sac_networks(
     flags = odd_policy, per_axis_policy, anchored_policy
     base = _replace_policy(base, observation_size, action_size, flags, kwargs, (256, 256), linen.relu)
     if per_axis_critic:
-        if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
-            raise ValueError(
-                f"per_axis_critic needs 6 observations and 3 actions; got {observation_size}, {action_size}"
-            )
+        _check_axes("per_axis_critic", observation_size, action_size)
         base = base.replace(q_network=_per_axis_q_network(_flat_size(observation_size), action_size, **kwargs))
     return base
 
@@ -168,16 +169,18 @@ def _replace_policy(
 
 def _structured(policy, observation_size, action_size, odd, per_axis, anchored, **per_axis_kwargs):
     if per_axis:
-        if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
-            raise ValueError(
-                f"per_axis_policy needs 6 observations and 3 actions; got {observation_size}, {action_size}"
-            )
+        _check_axes("per_axis_policy", observation_size, action_size)
         policy = _per_axis_policy(_flat_size(observation_size), **per_axis_kwargs)
     if odd:
         policy = _odd(policy, action_size)
     if anchored:
         policy = _anchored(policy, action_size, _flat_size(observation_size))
     return policy
+
+
+def _check_axes(option: str, observation_size, action_size: int) -> None:
+    if action_size != AXES or _flat_size(observation_size) != 2 * AXES:
+        raise ValueError(f"{option} needs 6 observations and 3 actions; got {observation_size}, {action_size}")
 
 
 def _flat_size(observation_size) -> int:
@@ -270,16 +273,11 @@ def _anchored(policy, action_size: int, observation_size: int):
     return _networks.FeedForwardNetwork(init=policy.init, apply=apply)
 
 
-for _factory, _base in (
-    (make_ppo_networks, _ppo_networks.make_ppo_networks),
-    (make_apg_networks, _apg_networks.make_apg_networks),
+for _factory, _base, _extra in (
+    (make_ppo_networks, _ppo_networks.make_ppo_networks, {}),
+    (make_sac_networks, _sac_networks.make_sac_networks, {"per_axis_critic": False}),
+    (make_apg_networks, _apg_networks.make_apg_networks, {}),
 ):
-    _brax_compat.with_keyword_signature(_factory, _base, odd_policy=False, per_axis_policy=False, anchored_policy=False)
-_brax_compat.with_keyword_signature(
-    make_sac_networks,
-    _sac_networks.make_sac_networks,
-    odd_policy=False,
-    per_axis_policy=False,
-    anchored_policy=False,
-    per_axis_critic=False,
-)
+    _brax_compat.with_keyword_signature(
+        _factory, _base, odd_policy=False, per_axis_policy=False, anchored_policy=False, **_extra
+    )

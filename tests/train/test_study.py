@@ -82,9 +82,8 @@ def _lqr_phi_step_response(dt: float = 0.02, steps: int = 250) -> tuple[float, f
         x = ad @ x + bd[:, 0] * action
         phi.append(x[0])
     t, s = np.arange(steps + 1) * dt, (np.array(phi) - np.pi / 4) / (1.0 - np.pi / 4)
-    crossing = [
-        np.interp(level, s[: np.argmax(s >= level) + 1], t[: np.argmax(s >= level) + 1]) for level in (0.1, 0.9)
-    ]
+    first = {level: np.argmax(s >= level) + 1 for level in (0.1, 0.9)}  # samples up to the first crossing
+    crossing = [np.interp(level, s[:end], t[:end]) for level, end in first.items()]
     return crossing[1] - crossing[0], 100.0 * max(s.max() - 1.0, 0.0)
 
 
