@@ -142,9 +142,12 @@ def start_run_folder(out: pathlib.Path, config: dict[str, Any]) -> None:
         (out / "config.json").write_text(json.dumps(config, indent=2))
 
 
-def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> dict[str, Any] | None:
+def train_and_evaluate(
+    algo: str, config: dict[str, Any], out: pathlib.Path, paper_test: bool = True
+) -> dict[str, Any] | None:
     """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder.
 
+    `paper_test=False` (the study, which evaluates the checkpoints itself) skips the paper's test and its figures.
     In a multi-process run each process trains its share of the seeds; process 0 writes everything and returns
     the summary, the others write nothing and return None."""
     hyper = config["hyperparameters"]
@@ -190,7 +193,6 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
             )
             folders[kind].append(str(folder))
         print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {folders['final'][-1]}")
-    results = {kind: evaluate_seeds(algo, kind, folders[kind], seeds, config, out) for kind in folders if folders[kind]}
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
         "train_process": processes,
@@ -198,23 +200,32 @@ def train_and_evaluate(algo: str, config: dict[str, Any], out: pathlib.Path) -> 
         "best_checkpoints": folders["best"],
         "best_steps": [run.best_step for run in runs],
         "progress": [run.history for run in runs],
-        "paper_test": _summaries(results["final"]["paper"]),
     }
-    if "best" in results:
-        summary["paper_test_best"] = _summaries(results["best"]["paper"])
-    if "robust" in results["final"]:
-        summary["robust_test"] = _summaries(results["final"]["robust"])
+    write_training_curve(algo, seeds, runs, episodes, out)
+    if paper_test:
+        results = {
+            kind: evaluate_seeds(algo, kind, folders[kind], seeds, config, out) for kind in folders if folders[kind]
+        }
+        summary["paper_test"] = _summaries(results["final"]["paper"])
+        if "best" in results:
+            summary["paper_test_best"] = _summaries(results["best"]["paper"])
+        if "robust" in results["final"]:
+            summary["robust_test"] = _summaries(results["final"]["robust"])
+        write_figures(algo, seeds, results["final"]["paper"], results["final"]["per_seed"], out)
     (out / "metrics.json").write_text(json.dumps(jsonable(summary), indent=2))
-    write_figures(algo, seeds, runs, results["final"]["paper"], results["final"]["per_seed"], episodes, out)
     return summary
 
 
-def write_figures(algo, seeds, runs, paper, per_seed, episodes: int, out: pathlib.Path) -> None:
-    """The training curve, the three-axis step response, Figure 2 and the attitude animation of the run."""
+def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) -> None:
+    """The validation reward of every seed over training."""
     labels = [f"seed {seed}" for seed in seeds]
     ylabel = f"validation reward ({episodes} episodes, mean ± 95 % CI)"
     curve = evaluation.training_curve_figure([run.history for run in runs], labels, f"{algo.upper()} training", ylabel)
     figures.save(curve, out / "training_curve.png")
+
+
+def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
+    """The three-axis step response, Figure 2 and the attitude animation of the final policies."""
     variant = "nonlinear-deterministic"
     title = f"{algo.upper()} (final), the paper's step test, {variant}"
     responses = {f"{algo.upper()} seed {seed}": r[variant].trajectory for seed, r in zip(seeds, per_seed)}

@@ -97,7 +97,8 @@ class Clock:
 
 
 def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[str, Any] | None:
-    """`python -m train <algo>` for every seed into `folder`; its metrics.json (reused if already there).
+    """`python -m train <algo>`'s training of every seed into `folder`, without its paper's test (`battery` runs
+    the study's); its metrics.json (reused if already there).
 
     Every process trains its share; process 0 (which alone decides whether to reuse) returns the metrics, the
     other processes None."""
@@ -107,7 +108,7 @@ def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[
     argv += ["--compilation-cache", args.compilation_cache, *flags]
     config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
     brax_agents.start_run_folder(folder, config)
-    if brax_agents.train_and_evaluate(algo, config, folder) is None:
+    if brax_agents.train_and_evaluate(algo, config, folder, paper_test=False) is None:  # battery() evaluates
         return None
     return json.loads((folder / "metrics.json").read_text())
 

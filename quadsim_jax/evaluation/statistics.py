@@ -32,26 +32,36 @@ def mean_ci(values, confidence: float = CONFIDENCE) -> tuple[float, float, float
     return mean, mean - half, mean + half
 
 
-def iqm(values) -> float:
-    """The interquartile mean: the mean of the middle 50 % (scipy's `trim_mean` with 25 % cut at each end)."""
+def iqm(values, axis: int | None = None) -> float | np.ndarray:
+    """The interquartile mean: the mean of the middle 50 % (scipy's `trim_mean` with 25 % cut at each end).
+
+    With `axis=None` over the finite values of `values`; with an axis, along it (every value taken as is)."""
+    if axis is not None:
+        return stats.trim_mean(np.asarray(values, np.float64), 0.25, axis=axis)
     sample = _sample(values)
     return float(stats.trim_mean(sample, 0.25)) if sample.size else math.nan
 
 
 def bootstrap_ci(
     values,
-    statistic: Callable[[np.ndarray], float],
+    statistic: Callable[..., np.ndarray],
     seed: int = 0,
     confidence: float = CONFIDENCE,
     resamples: int = BOOTSTRAP_RESAMPLES,
 ) -> tuple[float, float]:
-    """Percentile bootstrap interval of `statistic` over resamples of `values` (NumPy generator `seed`)."""
+    """Percentile bootstrap interval of `statistic` over resamples of `values` (NumPy generator `seed`).
+
+    `statistic(array, axis=-1)` reduces every resample (a row of the (resamples, n) array) at once, as `np.mean`
+    and `iqm` do."""
     sample = _sample(values)
     if sample.size < 2:
         return math.nan, math.nan
     rng = np.random.default_rng(seed)
     draws = rng.integers(0, sample.size, size=(resamples, sample.size))
-    estimates = np.array([statistic(sample[row]) for row in draws])
+    return _percentile_interval(statistic(sample[draws], axis=-1), confidence)
+
+
+def _percentile_interval(estimates: np.ndarray, confidence: float) -> tuple[float, float]:
     tail = (1 - confidence) / 2
     return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
 
@@ -65,8 +75,11 @@ def probability_of_improvement(scores, baseline, tie: float = TIE) -> float:
     scores, baseline = np.asarray(scores, np.float64), np.asarray(baseline, np.float64)
     if scores.shape != baseline.shape:
         raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
-    difference = scores - baseline
-    return float(np.mean(difference > tie) + 0.5 * np.mean(np.abs(difference) <= tie))
+    return float(_improvement(scores - baseline, tie, axis=None))
+
+
+def _improvement(difference: np.ndarray, tie: float, axis: int | None) -> np.ndarray:
+    return np.mean(difference > tie, axis=axis) + 0.5 * np.mean(np.abs(difference) <= tie, axis=axis)
 
 
 def paired_bootstrap_ci(
@@ -74,11 +87,11 @@ def paired_bootstrap_ci(
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of `probability_of_improvement`, resampling the pairs together."""
     scores, baseline = np.asarray(scores, np.float64).reshape(-1), np.asarray(baseline, np.float64).reshape(-1)
+    if scores.shape != baseline.shape:
+        raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
     rng = np.random.default_rng(seed)
     draws = rng.integers(0, scores.size, size=(resamples, scores.size))
-    estimates = np.array([probability_of_improvement(scores[row], baseline[row]) for row in draws])
-    tail = (1 - confidence) / 2
-    return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
+    return _percentile_interval(_improvement((scores - baseline)[draws], TIE, axis=-1), confidence)
 
 
 def summary(values, seed: int = 0) -> dict:

@@ -50,3 +50,15 @@ def test_probability_of_improvement_counts_pairs_with_half_ties():
     assert low == high == 1.0
     with pytest.raises(ValueError, match="paired"):
         statistics.probability_of_improvement(scores, baseline[:3])
+
+
+def test_bootstrap_intervals_equal_a_loop_over_resamples():
+    sample = np.random.default_rng(2).normal(-1.0, 0.1, 40)
+    draws = np.random.default_rng(5).integers(0, sample.size, size=(statistics.BOOTSTRAP_RESAMPLES, sample.size))
+    looped = [stats.trim_mean(sample[row], 0.25) for row in draws]
+    expected = np.quantile(looped, 0.025), np.quantile(looped, 0.975)
+    assert statistics.bootstrap_ci(sample, statistics.iqm, seed=5) == pytest.approx(expected, rel=1e-12)
+    scores, baseline = sample, np.random.default_rng(3).normal(-1.0, 0.1, 40)
+    looped = [np.mean(scores[row] > baseline[row]) for row in draws]  # continuous data: no ties
+    expected = np.quantile(looped, 0.025), np.quantile(looped, 0.975)
+    assert statistics.paired_bootstrap_ci(scores, baseline, seed=5) == pytest.approx(expected, rel=1e-12)

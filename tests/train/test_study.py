@@ -36,6 +36,8 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert lqr["table3"]["overshoot"]["mean"] == pytest.approx(overshoot, abs=0.05)
     assert "Table 3 as the paper measures it" in (out / "study.md").read_text()
     trained = (out / "ppo" / "metrics.json").stat().st_mtime
+    assert "paper_test" not in json.loads((out / "ppo" / "metrics.json").read_text())  # evaluated once, by the study
+    assert (out / "ppo" / "training_curve.png").is_file() and not (out / "ppo" / "figure2.png").exists()
     capsys.readouterr()
     assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0  # resumed: nothing retrains
     assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
