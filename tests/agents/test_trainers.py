@@ -99,3 +99,15 @@ def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from
     assert _distance(started[0], params[0]) == 0.0
     returns = jax.jit(trainer.evaluate)(state, jax.random.PRNGKey(0))  # the driver's validation key
     np.testing.assert_allclose(returns, together.history[-1]["eval_rewards"][1], rtol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "apg"])
+def test_init_compiled_at_o1_starts_from_the_same_state_to_the_bit(algo):
+    module, config, kwargs = TRAINERS[algo]
+    trainer = module.make_trainer(*_envs(), config, {**kwargs, **STRUCTURE})
+    init = jax.jit(lambda key: trainer.init(key, jnp.zeros((), jnp.int32), None))
+    lowered = init.lower(jax.random.PRNGKey(3))
+    fast = lowered.compile(driver.FAST_INIT_COMPILER_OPTIONS)(jax.random.PRNGKey(3))
+    full = lowered.compile()(jax.random.PRNGKey(3))
+    for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(full), strict=True):
+        np.testing.assert_array_equal(a, b)
