@@ -108,7 +108,7 @@ def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[
     argv += ["--compilation-cache", args.compilation_cache, *flags]
     config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
     brax_agents.start_run_folder(folder, config)
-    if brax_agents.train_and_evaluate(algo, config, folder, paper_test=False) is None:  # battery() evaluates
+    if brax_agents.train_and_evaluate(algo, config, folder, paper_test=False) is None:
         return None
     return json.loads((folder / "metrics.json").read_text())
 
