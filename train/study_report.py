@@ -65,7 +65,7 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
     agents = study["agents"]
     settings = study["settings"]
     names = list(agents)
-    table3_variant = next(iter(agents.values()))["table3_variant"]
+    first = next(iter(agents.values()))
     beating = [beats_paper_ppo(agents[n]["table3"]) for n in names]
     lines = [
         "# Study: learned agents against classical controllers",
@@ -80,7 +80,7 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         "Cells: mean [95 % Student-t CI] over seeds (learned) on the paper's step test (see metrics.md of any "
         "run folder for the definitions). The paper's columns are its single runs.",
         "",
-        f"## Table 3 as the paper measures it: the {table3_variant} variant, metrics on phi",
+        f"## Table 3 as the paper measures it: the {first['table3_variant']} variant, metrics on phi",
         "",
         *_table(agents, "table3"),
         "",
@@ -88,15 +88,14 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         + " | ".join(f"{sum(b)} / {len(b)}" for b in beating)
         + " |",
         "",
-        f"## All three axes: the {next(iter(agents.values()))['variant']} variant, metrics on phi, theta and psi "
-        "averaged",
+        f"## All three axes: the {first['variant']} variant, metrics on phi, theta and psi averaged",
         "",
         *_table(agents, "paper_test"),
     ]
     iqms = [a["paper_test"]["total_reward"] for a in agents.values()]
     iqm_cells = [f"{r['iqm']:.4g} {_interval(r['iqm_ci95'])}" for r in iqms]
     lines += ["", "| total reward, interquartile mean [bootstrap 95 % CI] | " + " | ".join(iqm_cells) + " |"]
-    episodes = next(iter(agents.values()))["robust"]["episodes"]
+    episodes = first["robust"]["episodes"]
     lines += [
         "",
         f"## Robust battery: {episodes} episodes (all four variants), the same for every agent",

@@ -72,10 +72,14 @@ TIE = 1e-6  # |difference| counted as a tie: float32 rounding of an episode's to
 def probability_of_improvement(scores, baseline, tie: float = TIE) -> float:
     """P(score > baseline) + P(score ~ baseline) / 2 over paired entries (the same episodes for both); pairs
     within `tie` of each other count as ties."""
+    return float(_improvement(_paired_difference(scores, baseline), tie, axis=None))
+
+
+def _paired_difference(scores, baseline) -> np.ndarray:
     scores, baseline = np.asarray(scores, np.float64), np.asarray(baseline, np.float64)
     if scores.shape != baseline.shape:
         raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
-    return float(_improvement(scores - baseline, tie, axis=None))
+    return scores - baseline
 
 
 def _improvement(difference: np.ndarray, tie: float, axis: int | None) -> np.ndarray:
@@ -86,12 +90,10 @@ def paired_bootstrap_ci(
     scores, baseline, seed: int = 0, confidence: float = CONFIDENCE, resamples: int = BOOTSTRAP_RESAMPLES
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of `probability_of_improvement`, resampling the pairs together."""
-    scores, baseline = np.asarray(scores, np.float64).reshape(-1), np.asarray(baseline, np.float64).reshape(-1)
-    if scores.shape != baseline.shape:
-        raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
+    difference = _paired_difference(np.ravel(scores), np.ravel(baseline))
     rng = np.random.default_rng(seed)
-    draws = rng.integers(0, scores.size, size=(resamples, scores.size))
-    return _percentile_interval(_improvement((scores - baseline)[draws], TIE, axis=-1), confidence)
+    draws = rng.integers(0, difference.size, size=(resamples, difference.size))
+    return _percentile_interval(_improvement(difference[draws], TIE, axis=-1), confidence)
 
 
 def summary(values, seed: int = 0) -> dict:
