@@ -4,11 +4,6 @@ The core (env, rollouts, controllers) needs only JAX, flax and NumPy; the Gymnas
 and the Gymnasium ids are registered where Gymnasium is installed.
 """
 
-from quadsim_jax import _xla_flags
-
-_xla_flags.set_cpu_flags()
-
-# isort: split
 from quadsim_jax.config import EnvConfig, EnvParams, make_params
 from quadsim_jax.env import EnvState, QuadSimEnv, make, make_paper_eval
 from quadsim_jax.rollout import Policy, Trajectory, batched_returns, batched_rollout, rollout, stateless

@@ -12,16 +12,30 @@ import numpy as np
 from quadsim_jax.config import ANGLE_INDEX, EnvParams
 
 Attitude = tuple[jax.Array, jax.Array]  # (angles (..., 3) [phi, theta, psi], rates (..., 3) [phidot, thetadot, psidot])
+Axes = tuple[jax.Array, jax.Array, jax.Array]  # one array per axis: roll, pitch, yaw
+
+
+def euler_rate_derivatives(rates: Axes, torque: Axes, inertia: Axes, nonlinear: bool = True) -> Axes:
+    """Rate derivatives axis by axis: Euler's equations (rates taken as body rates), or `u / I` linearised at hover.
+
+    Every quantity is one array per axis, so a batch computes elementwise, with no gather across axes.
+    """
+    if not nonlinear:
+        return tuple(u / i for u, i in zip(torque, inertia))
+    (p, q, r), (ixx, iyy, izz) = rates, inertia
+    gyroscopic = ((iyy - izz) * q * r, (izz - ixx) * p * r, (ixx - iyy) * p * q)
+    return tuple((g + u) / i for g, u, i in zip(gyroscopic, torque, inertia))
+
+
+def axes(v: jax.Array) -> Axes:
+    """The three entries of a (..., 3) array along its last axis."""
+    return v[..., 0], v[..., 1], v[..., 2]
 
 
 def angular_acceleration(rates: jax.Array, torque: jax.Array, params: EnvParams, nonlinear: bool = True) -> jax.Array:
-    """(3,) rate derivatives: Euler's equations (rates taken as body rates), or `u / I` linearised at hover."""
-    inertia = params.inertia
-    if not nonlinear:
-        return torque / inertia
-    # (I_yy - I_zz) q r, (I_zz - I_xx) p r, (I_xx - I_yy) p q: cyclic differences times cyclic products.
-    gyroscopic = (_cycle(inertia, 1) - _cycle(inertia, 2)) * _cycle(rates, 1) * _cycle(rates, 2)
-    return (gyroscopic + torque) / inertia
+    """(..., 3) rate derivatives of (..., 3) rates and torques (`euler_rate_derivatives` on arrays)."""
+    accel = euler_rate_derivatives(axes(rates), axes(torque), axes(params.inertia), nonlinear)
+    return jnp.stack(accel, axis=-1)
 
 
 def attitude_field(nonlinear: bool):
@@ -53,10 +67,6 @@ def nonlinear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
 def linear_field(x: jax.Array, u: jax.Array, params: EnvParams) -> jax.Array:
     """(6,) xdot of the linear model for a (6,) state."""
     return join(attitude_field(False)(split(x), u, params))
-
-
-def _cycle(v: jax.Array, shift: int) -> jax.Array:
-    return jnp.stack([v[..., (i + shift) % 3] for i in range(3)], axis=-1)
 
 
 def state_space(params: EnvParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -229,29 +229,37 @@ class QuadSimEnv:
         )
 
     def _integrate(self, x, torque, command, process_noise, params):
-        """The substeps of one control period on (angles, rates), torque lagging toward `command`."""
+        """The substeps of one control period, axis by axis, torque lagging toward `command`.
+
+        Angles, rates and torques are carried as one array per axis (`dynamics.Axes`): a vmapped batch then
+        steps as independent elementwise arrays, which every XLA:CPU version compiles to tight loops.
+        """
         cfg = self.config
         tableau = TABLEAUX[cfg.integrator]
         h = 1.0 / cfg.sim_freq
         lagged = params.actuator_tau > 0
         lag = jnp.where(lagged, -jnp.expm1(-h / params.actuator_tau), 1.0)
+        inertia, command = dynamics.axes(params.inertia), dynamics.axes(command)
         angle_noise, rate_noise = (None, None) if process_noise is None else dynamics.split(process_noise)
-
-        def acceleration_at(u):
-            def g(_, rates):
-                accel = dynamics.angular_acceleration(rates, u, params, cfg.nonlinear)
-                return accel if rate_noise is None else accel + rate_noise
-
-            return g
+        angle_noise = None if angle_noise is None else dynamics.axes(angle_noise)
+        rate_noise = None if rate_noise is None else dynamics.axes(rate_noise)
 
         def substep(_, carry):
             z, u = carry
-            u = jnp.where(lagged, u + lag * (command - u), command)
-            return second_order_rk_step(tableau, acceleration_at(u), z, h, drift=angle_noise), u
+            u = tuple(jnp.where(lagged, ui + lag * (ci - ui), ci) for ui, ci in zip(u, command))
 
+            def g(_, rates):
+                accel = dynamics.euler_rate_derivatives(rates, u, inertia, cfg.nonlinear)
+                return accel if rate_noise is None else jax.tree.map(jnp.add, accel, rate_noise)
+
+            return second_order_rk_step(tableau, g, z, h, drift=angle_noise), u
+
+        angles, rates = dynamics.split(x)
         # A rolled loop: its carry is where XLA materialises the state, so no substep is fused (and
         # recomputed) into the consumers of the next one.
-        return jax.lax.fori_loop(0, cfg.substeps, substep, (dynamics.split(x), torque))
+        start = ((dynamics.axes(angles), dynamics.axes(rates)), dynamics.axes(torque))
+        (angles, rates), u = jax.lax.fori_loop(0, cfg.substeps, substep, start)
+        return (jnp.stack(angles), jnp.stack(rates)), jnp.stack(u)
 
     def _measure(self, key, x, params):
         return x + _gaussian(key, params.measurement_noise_mean, params.measurement_noise_var)

@@ -34,8 +34,8 @@ def next_key_and_normals(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
     data = jax.random.key_data(key) if typed else key
     blocks = [threefry2x32(data[0], data[1], np.uint32(0), np.uint32(i)) for i in range(1 + (n + 1) // 2)]
     next_data = jnp.stack(blocks[0])
-    words = jax.lax.optimization_barrier(jnp.stack([w for block in blocks[1:] for w in block][:n]))
-    normals = jax.lax.optimization_barrier(jnp.stack([standard_normal(w) for w in words]))
+    words = jax.lax.optimization_barrier(tuple(w for block in blocks[1:] for w in block)[:n])
+    normals = jnp.stack(jax.lax.optimization_barrier(tuple(standard_normal(w) for w in words)))
     return (jax.random.wrap_key_data(next_data, impl=jax.random.key_impl(key)) if typed else next_data), normals
 
 

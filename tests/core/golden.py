@@ -1,9 +1,10 @@
-"""Recorded trajectories of the env, for bitwise regression tests across refactorings of its state.
+"""Recorded trajectories of the env, for regression tests across refactorings and compilers.
 
-The file in the repository was recorded at commit 8ec0d85, before the state was slimmed (no measured state
-or final observation stored for a deterministic batch, no params in a plain vmapped batch), through that
-version's `step_autoreset` (which returned the state, with `final_obs` in it); `tests/core/test_golden.py`
-checks today's code reproduces it bit for bit. `python -m tests.core.golden` would rewrite it.
+The file in the repository was recorded on jax 0.9.2 (`RECORDED_ON`) after the substeps went axis by axis
+(`dynamics.euler_rate_derivatives`); it matches the recording before it (commit 8ec0d85's, then bitwise
+reproduced up to that change) within 1.4e-6. `tests/core/test_golden.py` checks today's code reproduces it
+bit for bit on `RECORDED_ON` and within `FLOAT_TOLERANCE` on any other JAX. `python -m tests.core.golden`
+would rewrite it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,10 @@ import numpy as np
 import quadsim_jax
 
 PATH = pathlib.Path(__file__).parent / "data" / "golden.npz"
+RECORDED_ON = "0.9.2"  # the jax version the file was recorded on: bitwise there
+# |replayed - recorded| <= FLOAT_TOLERANCE * max(1, |recorded|) elsewhere. A float32 step rounds at ~6e-8 relative;
+# another compiler (jax 0.10-0.12) or the axis-by-axis rewrite moved these 60-step series by at most 1.4e-6.
+FLOAT_TOLERANCE = 1e-5
 NUM_ENVS, NUM_STEPS = 4, 60
 # Deterministic settings only: the stochastic step's noise draws are not part of the recorded contract.
 CASES: dict[str, dict] = {
@@ -73,6 +78,8 @@ def record(step_autoreset):
 
 
 if __name__ == "__main__":  # only for a deliberate change of the recorded numbers
+    if jax.__version__ != RECORDED_ON:
+        raise SystemExit(f"record on jax {RECORDED_ON} (this is {jax.__version__}), or change RECORDED_ON")
     PATH.parent.mkdir(exist_ok=True)
     np.savez_compressed(PATH, **record(lambda env: env.step_autoreset))
     print(f"wrote {PATH}")
