@@ -46,6 +46,7 @@ def measure_batched_api(batch: int, num_steps: int, variant: str = "nonlinear-de
     first_call_s = time.perf_counter() - start
     seconds, reps = best_seconds(lambda: quadsim_jax.batched_returns(env, policy, key, batch), min_total=0.5)
     return {
+        "jax": jax.__version__,
         "batch": batch,
         "num_steps": env.config.episode_steps,
         "devices": jax.local_device_count(),

@@ -3,10 +3,10 @@ deterministic and stochastic, the batched API, and PPO training steps/s where br
 
     python -m benchmarks.gpu_sweep --out runs/benchmarks/gpu
 
-Needs only JAX and the core (no gymnasium, brax or matplotlib). The PPO row needs brax 0.14.2 installed (the
-trainer is this project's, `quadsim_jax.agents.ppo`, but it imports brax's PPO losses and networks, which
-do not call the `jax.device_put_replicated` that jax 0.10 removed; the package pin is untested above 0.9): the
-row records what happened, its error included.
+Needs only JAX (0.9.2 to 0.12, CUDA wheels as `pip install -e ".[cuda12]"` or `".[cuda13]"` give them), flax
+and the core (no gymnasium, brax or matplotlib); every row records the JAX version. The PPO row needs brax
+0.14.2 installed (the trainer is this project's, `quadsim_jax.agents.ppo`, with brax's PPO losses and networks,
+which run on every supported JAX): the row records what happened, its error included.
 Refuses to run without a GPU unless `--allow-cpu` (used by the tests to prove the script works).
 """
 

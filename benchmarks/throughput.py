@@ -103,6 +103,7 @@ def measure(
     seconds, reps = best_seconds(compiled, states, min_total=min_total)
     final = compiled(states)
     return {
+        "jax": jax.__version__,
         "variant": variant,
         "batch": batch,
         "autoreset": autoreset,

@@ -122,3 +122,33 @@ def test_gpu_sweep_refuses_without_gpu_and_runs_when_allowed(tmp_path):
     assert results["device_kind"] == jax.devices()[0].device_kind and results["rows"]
     assert {r["variant"] for r in results["rows"]} == {"nonlinear-deterministic", "nonlinear-stochastic"}
     assert results["batched_api"][0]["batch"] == 32 and results["best_steps_per_s"] > 0
+
+
+@pytest.mark.slow
+def test_versions_benchmark_writes_a_side_by_side_section(tmp_path):
+    from benchmarks import versions
+
+    results_md = tmp_path / "RESULTS.md"
+    results_md.write_text(f"# Results\n\n{versions.MARKERS[0]}\nold table\n{versions.MARKERS[1]}\n\n## History\n")
+    cmd = [sys.executable, "-m", "benchmarks.versions", "--quick", "--rounds", "1", "--rewards"]
+    cmd += [
+        "--python",
+        sys.executable,
+        "--python",
+        sys.executable,
+        "--out",
+        str(tmp_path),
+        "--results",
+        str(results_md),
+    ]
+    subprocess.run(cmd, check=True, timeout=1500, capture_output=True)
+    results = json.loads((tmp_path / "versions.json").read_text())
+    assert len(results["stacks"]) == 2 and all(s["jax"] == jax.__version__ for s in results["stacks"])
+    for stack in results["stacks"]:
+        assert set(stack["plain"]) == {"64", "256", "512"} and min(stack["plain"].values()) > 0
+        assert stack["batched_api"] > 0 and stack["train_ppo_s"] > 0 and stack["stochastic_slowdown"] > 0
+        assert {algo: len(r) for algo, r in stack["rewards"].items()} == {"ppo": 2, "sac": 2, "apg": 2}
+        assert all(np.isfinite(r) and r < 0 for rewards in stack["rewards"].values() for r in rewards)
+    text = results_md.read_text()
+    assert "old table" not in text and text.endswith("## History\n") and text.count(versions.MARKERS[0]) == 1
+    assert f"jax {jax.__version__}" in text and "PPO paper test, seeds 0-1" in text and "x) |" in text
