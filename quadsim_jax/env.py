@@ -240,9 +240,9 @@ class QuadSimEnv:
         lagged = params.actuator_tau > 0
         lag = jnp.where(lagged, -jnp.expm1(-h / params.actuator_tau), 1.0)
         inertia, command = dynamics.axes(params.inertia), dynamics.axes(command)
-        angle_noise, rate_noise = (None, None) if process_noise is None else dynamics.split(process_noise)
-        angle_noise = None if angle_noise is None else dynamics.axes(angle_noise)
-        rate_noise = None if rate_noise is None else dynamics.axes(rate_noise)
+        angle_noise, rate_noise = (
+            (None, None) if process_noise is None else map(dynamics.axes, dynamics.split(process_noise))
+        )
 
         def substep(_, carry):
             z, u = carry
