@@ -1,14 +1,14 @@
 """The speed and training rows under several installed JAX stacks, side by side in one run.
 
     python -m benchmarks.versions --python OLD/bin/python --python NEW/bin/python [--rounds 2] [--rewards]
-        [--quick] [--out DIR] [--results benchmarks/RESULTS.md]
+        [--algos ppo,sac,apg] [--quick] [--out DIR] [--results benchmarks/RESULTS.md]
 
 Each interpreter runs the rows in fresh processes of its own, the stacks taking turns round by round so that
 both see the same load; each speed figure is the best over the rounds. Rows: the plain jitted scan of
 `jax.vmap(env.step)` at 1 024 / 16 384 / 131 072 envs (nonlinear deterministic), its compile seconds, the
 stochastic slowdown at 16 384 envs, the batched API's best over one single-threaded host device per core, the
-default `python -m train ppo` end to end and, with `--rewards`, the paper-test reward of PPO, SAC and APG over
-seeds 0-4 (`python -m train ALGO --seeds 5`, each seed's best checkpoint, nonlinear deterministic).
+default `python -m train ppo` end to end and, with `--rewards`, the paper-test reward of PPO, SAC and APG (or
+`--algos`) over seeds 0-4 (`python -m train ALGO --seeds 5`, each seed's best checkpoint, nonlinear deterministic).
 `--results` replaces the section between the `versions` markers of that file with the table.
 """
 
@@ -71,9 +71,16 @@ def train_seconds(python: str, quick: bool) -> float:
         return time.perf_counter() - start
 
 
+QUICK_BUDGETS = {  # a few thousand env steps each: proves the path runs (tests)
+    "ppo": ["--num-timesteps", "4096", "--batch-size", "32", "--num-minibatches", "4"],
+    "sac": ["--num-timesteps", "4000", "--min-replay-size", "256", "--grad-updates-per-step", "1"],
+    "apg": ["--num-timesteps", "4000", "--horizon-length", "8"],
+}
+
+
 def seed_rewards(python: str, algo: str, quick: bool) -> list[float]:
     """Paper-test total reward per seed of `python -m train ALGO --seeds 5` (best checkpoints)."""
-    extra = ["--num-timesteps", "4096", "--num-envs", "32", "--num-evals", "2"] if quick else []
+    extra = ["--num-envs", "32", "--num-evals", "2", *QUICK_BUDGETS[algo]] if quick else []
     seeds = 2 if quick else SEEDS
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [python, "-m", "train", algo, "--seeds", str(seeds), "--out", f"{tmp}/run"]
@@ -84,8 +91,8 @@ def seed_rewards(python: str, algo: str, quick: bool) -> list[float]:
     return paper["nonlinear-deterministic"]["values"]["total_reward"]
 
 
-def run(pythons: list[str], rounds: int, rewards: bool, quick: bool, log=print) -> dict[str, Any]:
-    """Every stack's rows, the stacks alternating within each round."""
+def run(pythons: list[str], rounds: int, rewards: tuple[str, ...], quick: bool, log=print) -> dict[str, Any]:
+    """Every stack's rows, the stacks alternating within each round; `rewards` names the algorithms to train."""
     from benchmarks.machine_info import cpu_model
 
     stacks: dict[str, dict[str, Any]] = {}
@@ -97,11 +104,10 @@ def run(pythons: list[str], rounds: int, rewards: bool, quick: bool, log=print) 
             best = stacks.setdefault(python, row)
             if best is not row:
                 _keep_best(best, row)
-    if rewards:
-        for algo in ALGORITHMS:
-            for python in pythons:
-                stacks[python].setdefault("rewards", {})[algo] = seed_rewards(python, algo, quick)
-                log(f"jax {stacks[python]['jax']} {algo}: {stacks[python]['rewards'][algo]}")
+    for algo in rewards:
+        for python in pythons:
+            stacks[python].setdefault("rewards", {})[algo] = seed_rewards(python, algo, quick)
+            log(f"jax {stacks[python]['jax']} {algo}: {stacks[python]['rewards'][algo]}")
     return {
         "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
@@ -175,7 +181,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.versions", description=__doc__.splitlines()[0])
     parser.add_argument("--python", action="append", default=[], help="an interpreter with a JAX stack (repeat)")
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--rewards", action="store_true", help="also train PPO, SAC and APG on 5 seeds per stack")
+    parser.add_argument("--rewards", action="store_true", help="also train each of --algos on 5 seeds per stack")
+    parser.add_argument("--algos", default=",".join(ALGORITHMS), help="the algorithms --rewards trains")
     parser.add_argument("--quick", action="store_true", help="tiny sizes: proves the script runs (tests)")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/benchmarks"))
     parser.add_argument("--results", type=pathlib.Path, help="a markdown file whose versions section to replace")
@@ -186,7 +193,11 @@ def main(argv=None) -> None:
         return
     if not args.python:
         parser.error("give at least one --python")
-    results = run(args.python, args.rounds, args.rewards, args.quick)
+    algos = tuple(a for a in args.algos.split(",") if a) if args.rewards else ()
+    unknown = set(algos) - set(ALGORITHMS)
+    if unknown:
+        parser.error(f"--algos: unknown {sorted(unknown)}; choose from {', '.join(ALGORITHMS)}")
+    results = run(args.python, args.rounds, algos, args.quick)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "versions.json").write_text(json.dumps(results, indent=2))
     table = markdown(results)

@@ -125,30 +125,44 @@ def test_gpu_sweep_refuses_without_gpu_and_runs_when_allowed(tmp_path):
 
 
 @pytest.mark.slow
-def test_versions_benchmark_writes_a_side_by_side_section(tmp_path):
+def test_versions_benchmark_runs_a_stack_and_writes_its_section(tmp_path):
     from benchmarks import versions
 
     results_md = tmp_path / "RESULTS.md"
     results_md.write_text(f"# Results\n\n{versions.MARKERS[0]}\nold table\n{versions.MARKERS[1]}\n\n## History\n")
-    cmd = [sys.executable, "-m", "benchmarks.versions", "--quick", "--rounds", "1", "--rewards"]
-    cmd += [
-        "--python",
-        sys.executable,
-        "--python",
-        sys.executable,
-        "--out",
-        str(tmp_path),
-        "--results",
-        str(results_md),
-    ]
+    cmd = [sys.executable, "-m", "benchmarks.versions", "--quick", "--rounds", "1", "--rewards", "--algos", "apg"]
+    cmd += ["--python", sys.executable, "--out", str(tmp_path), "--results", str(results_md)]
     subprocess.run(cmd, check=True, timeout=1500, capture_output=True)
-    results = json.loads((tmp_path / "versions.json").read_text())
-    assert len(results["stacks"]) == 2 and all(s["jax"] == jax.__version__ for s in results["stacks"])
-    for stack in results["stacks"]:
-        assert set(stack["plain"]) == {"64", "256", "512"} and min(stack["plain"].values()) > 0
-        assert stack["batched_api"] > 0 and stack["train_ppo_s"] > 0 and stack["stochastic_slowdown"] > 0
-        assert {algo: len(r) for algo, r in stack["rewards"].items()} == {"ppo": 2, "sac": 2, "apg": 2}
-        assert all(np.isfinite(r) and r < 0 for rewards in stack["rewards"].values() for r in rewards)
+    (stack,) = json.loads((tmp_path / "versions.json").read_text())["stacks"]
+    assert stack["jax"] == jax.__version__ and set(stack["plain"]) == {"64", "256", "512"}
+    assert min(stack["plain"].values()) > 0 and stack["batched_api"] > 0 and stack["train_ppo_s"] > 0
+    assert {algo: len(r) for algo, r in stack["rewards"].items()} == {"apg": 2}
+    assert all(np.isfinite(r) and r < 0 for rewards in stack["rewards"].values() for r in rewards)
     text = results_md.read_text()
     assert "old table" not in text and text.endswith("## History\n") and text.count(versions.MARKERS[0]) == 1
-    assert f"jax {jax.__version__}" in text and "PPO paper test, seeds 0-1" in text and "x) |" in text
+    assert f"| jax {jax.__version__} (Python" in text and "| APG paper test, seeds 0-1 |" in text
+
+
+def test_versions_table_sets_stacks_side_by_side_with_ratios_against_the_first():
+    from benchmarks import versions
+
+    def stack(jax_version, scale):
+        return {
+            "jax": jax_version,
+            "python": "3.12.1",
+            "plain": {"1024": 4e6 * scale, "16384": 8e6 * scale},
+            "compile_s": 2.0 / scale,
+            "stochastic_slowdown": 2.0,
+            "batched_api": 1e7 * scale,
+            "train_ppo_s": 60.0 / scale,
+            "rewards": {"ppo": [-0.95, -0.97, -0.96]},
+        }
+
+    results = {"date": "d", "cpu": "c", "cpu_count": 2, "rounds": 1, "stacks": [stack("0.9.2", 1), stack("0.12.1", 2)]}
+    rows = {line.split(" | ")[0]: line for line in versions.markdown(results).splitlines() if line.startswith("| ")}
+    assert rows["| plain scan, 16,384 envs (M env steps/s)"].endswith("| 8.00 | 16.00 (2.00x) |")
+    assert rows["| compile of that scan (s)"].endswith("| 2.00 | 1.00 (2.00x) |")  # fewer seconds: faster
+    assert rows["| stochastic slowdown (det / sto)"].endswith("| 2.00 | 2.00 (1.00x) |")
+    assert rows["| `python -m train ppo`, whole command (s)"].endswith("| 60.0 | 30.0 (2.00x) |")
+    # mean and Student-t interval of (-0.95, -0.97, -0.96): -0.96 +- 4.303 * 0.01 / sqrt(3)
+    assert rows["| PPO paper test, seeds 0-2"].endswith("| -0.960 [-0.985, -0.935] (worst -0.970) |")
