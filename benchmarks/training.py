@@ -15,20 +15,24 @@ QUICK_ARGS = ("--num-timesteps", "4096", "--num-envs", "32", "--num-evals", "2")
 
 
 def measure(
-    algo: str, extra_args: tuple[str, ...] = (), cache: str | None = None, timeout: float = 900.0
+    algo: str,
+    extra_args: tuple[str, ...] = (),
+    cache: str | None = None,
+    timeout: float = 900.0,
+    python: str = sys.executable,
 ) -> dict[str, Any]:
     """One training run: wall seconds (compile included), steps/s after compilation, paper-test reward.
 
-    The run compiles from scratch (an empty compilation cache of its own) unless `cache` names a folder an
-    earlier run filled. Steps/s after compilation is the env steps between the second and the last progress
-    line over the seconds between them: the first line comes before training, the second after the training
-    step compiled.
+    `python` runs it. The run compiles from scratch (an empty compilation cache of its own) unless `cache` names
+    a folder an earlier run filled. Steps/s after compilation is the env steps between the second and the last
+    progress line over the seconds between them: the first line comes before training, the second after the
+    training step compiled.
     """
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / algo
         cache_was_filled = cache is not None and any(pathlib.Path(cache).glob("*"))
         cache = cache or str(pathlib.Path(tmp) / "compilation-cache")
-        cmd = [sys.executable, "-m", "train", algo, "--out", str(out), "--compilation-cache", cache]
+        cmd = [python, "-m", "train", algo, "--out", str(out), "--compilation-cache", cache]
         cmd += list(extra_args)
         start = time.perf_counter()
         subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=True)

@@ -25,7 +25,6 @@ import time
 from typing import Any
 
 PLAIN_BATCHES = (1024, 16384, 131072)
-RATIO_BATCH = 16384
 API_BATCHES = (65536, 131072)
 ALGORITHMS = ("ppo", "sac", "apg")
 SEEDS = 5
@@ -61,16 +60,6 @@ def _run_json(python: str, args: list[str], timeout: float) -> Any:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def train_seconds(python: str, quick: bool) -> float:
-    """Wall seconds of `python -m train ppo` on its defaults, fresh process, empty compilation cache."""
-    extra = ["--num-timesteps", "4096", "--num-envs", "32", "--num-evals", "2"] if quick else []
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [python, "-m", "train", "ppo", "--out", f"{tmp}/ppo", "--compilation-cache", f"{tmp}/cache", *extra]
-        start = time.perf_counter()
-        subprocess.run(cmd, capture_output=True, text=True, timeout=1800, check=True)
-        return time.perf_counter() - start
-
-
 QUICK_BUDGETS = {  # a few thousand env steps each: proves the path runs (tests)
     "ppo": ["--num-timesteps", "4096", "--batch-size", "32", "--num-minibatches", "4"],
     "sac": ["--num-timesteps", "4000", "--min-replay-size", "256", "--grad-updates-per-step", "1"],
@@ -93,13 +82,16 @@ def seed_rewards(python: str, algo: str, quick: bool) -> list[float]:
 
 def run(pythons: list[str], rounds: int, rewards: tuple[str, ...], quick: bool, log=print) -> dict[str, Any]:
     """Every stack's rows, the stacks alternating within each round; `rewards` names the algorithms to train."""
+    from benchmarks import training
     from benchmarks.machine_info import cpu_model
 
     stacks: dict[str, dict[str, Any]] = {}
     for round_index in range(rounds):
         for python in pythons:
             row = _run_json(python, ["--speed-row"] + (["--quick"] if quick else []), timeout=1800)
-            row["train_ppo_s"] = train_seconds(python, quick)
+            row["train_ppo_s"] = training.measure("ppo", training.QUICK_ARGS if quick else (), python=python)[
+                "command_s"
+            ]
             log(f"round {round_index + 1}, jax {row['jax']}: {json.dumps(row)}")
             best = stacks.setdefault(python, row)
             if best is not row:
