@@ -14,9 +14,9 @@ CPU_DEVICES = {"ppo": 2, "sac": 2, "apg": 2, "study": 2}
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
 
 COMMANDS = {
-    "ppo": ("train.brax_agents", "PPO on the vectorised env (1..N seeds in one program), then the paper's test"),
-    "sac": ("train.brax_agents", "Brax SAC on the vectorised env, then the paper's test"),
-    "apg": ("train.brax_agents", "Brax analytic policy gradient through the differentiable dynamics"),
+    "ppo": ("train.trainers", "PPO on the vectorised env (1..N seeds in one program), then the paper's test"),
+    "sac": ("train.trainers", "SAC on the vectorised env (1..N seeds in one program), then the paper's test"),
+    "apg": ("train.trainers", "analytic policy gradient through the differentiable dynamics, then the paper's test"),
     "compare": ("train.compare", "classical controllers and checkpoints on the paper's test (Table 3, Figure 2)"),
     "sb3": ("train.sb3_agents", "the paper's Stable-Baselines3 agents through the Gymnasium adapter"),
     "study": ("train.study", "N seeds of each learned agent against the classical controllers, with intervals"),

@@ -2,8 +2,8 @@
 
 `--coordinator HOST:PORT --num-processes P --process-id I` (or JAX's own `JAX_COORDINATOR_ADDRESS`, with the
 process count and id from the flags or from a cluster JAX detects, e.g. SLURM or Open MPI) start the run; with
-neither, nothing is initialised and the command runs as one process. Process I trains `seeds[I::P]` (PPO's and
-APG's vmapped in one program over that process's local devices, SAC's one after another); every process's
+neither, nothing is initialised and the command runs as one process. Process I trains `seeds[I::P]` (vmapped in one
+program over that process's local devices, whatever the trainer); every process's
 results then travel to process 0, which alone writes the outputs (run folders, study.json); the others write
 nothing. Inside the run each process is, to every library, a program of its own (`session`).
 

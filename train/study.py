@@ -31,11 +31,12 @@ import jax
 import numpy as np
 
 from quadsim_jax import evaluation
-from quadsim_jax.agents import checkpoint
+from quadsim_jax.agents import checkpoint, driver
+from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.metrics import METRICS, SIGNAL_METRICS
-from train import brax_agents, brax_flags, distributed, study_report
+from train import distributed, flags, study_report, trainers
 from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
@@ -49,9 +50,7 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
     parser = Parser(
         prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
     )
-    parser.add_argument(
-        "--algos", default="ppo,sac,apg", help=f"learned agents among {', '.join(brax_flags.ALGORITHMS)}"
-    )
+    parser.add_argument("--algos", default="ppo,sac,apg", help=f"learned agents among {', '.join(ALGORITHMS)}")
     parser.add_argument("--seeds", type=int, default=5, help="independent trainings per algorithm")
     parser.add_argument("--seed", type=int, default=0, help="first training seed")
     parser.add_argument(
@@ -72,9 +71,10 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="ALGO=FLAGS",
-        help="flags for one algorithm's trainer, as `python -m train ALGO` takes them (repeatable)",
+        help="flags for one algorithm's trainer, as `python -m train ALGO` takes them, but for its run section "
+        "(seeds, output, resume), which the study sets (repeatable)",
     )
-    brax_flags.add_compilation_cache_flag(parser)
+    flags.add_compilation_cache_flag(parser)
     distributed.add_flags(parser)
     return parser
 
@@ -96,21 +96,67 @@ class Clock:
         self.done += 1
 
 
-def train_algo(algo: str, args, flags: list[str], folder: pathlib.Path) -> dict[str, Any] | None:
+RUN_FLAGS = (  # a trainer's own run settings, which the study sets for every trainer
+    *("seed", "seeds", "eval_episodes", "out", "resume", "compilation_cache"),
+    *("coordinator", "num_processes", "process_id"),
+)
+
+
+def run_config(algo: str, args, train_args: list[str]) -> RunConfig:
+    """`algo`'s run config: its defaults, `train_args` (flags of `python -m train <algo>`) and the study's seeds;
+    raises UsageError for a bad flag or one of the run's own settings, which the study sets."""
+    parser = flags.build_parser(algo)
+    unset = object()
+    parser.set_defaults(**dict.fromkeys(RUN_FLAGS, unset))
+    given = [
+        name for name, value in vars(parser.parse_args(train_args)).items() if name in RUN_FLAGS and value is not unset
+    ]
+    if given:
+        names = ", ".join("--" + name.replace("_", "-") for name in given)
+        raise UsageError(f"--train-args must leave the run's own settings to the study; {algo}'s sets {names}")
+    config = flags.run_config(algo, flags.build_parser(algo).parse_args(train_args))
+    config = config.replace(run={"seed": args.seed, "seeds": args.seeds})
+    try:
+        return config.validate(jax.local_device_count())
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"--train-args {algo}: {error}") from None
+
+
+def train_algo(config: RunConfig, args, folder: pathlib.Path) -> dict[str, Any] | None:
     """`python -m train <algo>`'s training of every seed into `folder`, without its paper's test (`battery` runs
-    the study's); its metrics.json (reused if already there).
+    the study's); its metrics (reused if the folder holds a finished run, of the same config: `check_settings`).
 
     Every process trains its share; process 0 (which alone decides whether to reuse) returns the metrics, the
     other processes None."""
     if distributed.broadcast((folder / "metrics.json").is_file()):
         return json.loads((folder / "metrics.json").read_text()) if distributed.is_main() else None
-    argv = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--out", str(folder)]
-    argv += ["--compilation-cache", args.compilation_cache, *flags]
-    config = brax_flags.resolve(algo, brax_flags.build_parser(algo).parse_args(argv), jax.local_device_count())
-    brax_agents.start_run_folder(folder, config)
-    if brax_agents.train_and_evaluate(algo, config, folder, paper_test=False) is None:
-        return None
-    return json.loads((folder / "metrics.json").read_text())
+    devices = len(driver.local_devices(config.trainer.max_devices_per_host))
+    trainers.start_run_folder(folder, config, flags.RunOptions(str(folder), None, args.compilation_cache, devices))
+    summary = trainers.train_and_evaluate(config, folder, paper_test=False)
+    return None if summary is None else jsonable(summary)
+
+
+EVALUATION_SETTINGS = ("episodes", "eval_seed")  # what the cached batteries depend on
+
+
+def check_settings(args, configs: dict[str, RunConfig], out: pathlib.Path) -> None:
+    """Refuses to resume a study in `out` under other settings than it was started with (the finished trainings'
+    configs, the battery's episodes and key, on which the cached results depend); records the latter."""
+    for algo, config in configs.items():
+        folder = out / algo
+        if (folder / "metrics.json").is_file() and json.loads((folder / "config.json").read_text()) != config.to_dict():
+            raise UsageError(
+                f"--out holds a {algo} training of another config ({folder / 'config.json'}); resume the study with "
+                "the settings it was started with, or give a new --out"
+            )
+    path = out / "evaluation_settings.json"
+    settings = {name: getattr(args, name) for name in EVALUATION_SETTINGS}
+    if path.is_file() and json.loads(path.read_text()) != settings:
+        raise UsageError(
+            f"--out holds a study evaluated with {json.loads(path.read_text())}, not {settings}; resume it with "
+            "those settings, or give a new --out"
+        )
+    path.write_text(json.dumps(settings))
 
 
 def train_seconds(metrics: dict[str, Any]) -> float:
@@ -204,36 +250,34 @@ def _main(command: str, argv: list[str] | None) -> int:
 def _run(command: str, args) -> int:
     algos = split_list(args.algos)
     controllers = split_list(args.controllers)
-    if any(a not in brax_flags.ALGORITHMS for a in algos):
-        raise UsageError(f"--algos must be among {', '.join(brax_flags.ALGORITHMS)}; got {args.algos!r}")
+    if any(a not in ALGORITHMS for a in algos):
+        raise UsageError(f"--algos must be among {', '.join(ALGORITHMS)}; got {args.algos!r}")
     if any(c not in CONTROLLERS for c in controllers):
         raise UsageError(f"--controllers must be among {', '.join(CONTROLLERS)}; got {args.controllers!r}")
     if args.seeds < 2 or args.episodes < 2:
         raise UsageError(
             f"--seeds and --episodes must be at least 2 for an interval; got {args.seeds}, {args.episodes}"
         )
-    flags: dict[str, list[str]] = {a: [] for a in algos}
+    train_args: dict[str, list[str]] = {a: [] for a in algos}
     for item in args.train_args:
         algo, _, text = item.partition("=")
-        if algo not in flags:
+        if algo not in train_args:
             raise UsageError(f"--train-args must be ALGO=FLAGS with ALGO among {', '.join(algos)}; got {item!r}")
-        flags[algo] += shlex.split(text)
-    for algo in algos:  # a bad trainer flag fails here, before anything trains
-        brax_flags.resolve(
-            algo, brax_flags.build_parser(algo).parse_args(["--seeds", str(args.seeds), *flags[algo]]), 1
-        )
-    brax_flags.use_compilation_cache(args.compilation_cache)
+        train_args[algo] += shlex.split(text)
+    configs = {algo: run_config(algo, args, train_args[algo]) for algo in algos}  # bad flags fail before training
+    flags.use_compilation_cache(args.compilation_cache)
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
     names = list(dict.fromkeys([BASELINE, *controllers]))
     if not distributed.is_main():  # trains its share of every algorithm's seeds; process 0 does the rest
         clock, seeds = Clock(len(algos)), [args.seed + i for i in range(args.seeds)]
         for algo in algos:
             clock.say(f"training {algo}{distributed.describe(seeds)}")
-            train_algo(algo, args, flags[algo], out / algo)
+            train_algo(configs[algo], args, out / algo)
             clock.tick()
         clock.say("done; process 0 evaluates the agents and writes the study")
         return 0
     out.mkdir(parents=True, exist_ok=True)
+    check_settings(args, configs, out)
     clock = Clock(2 * len(algos) + len(names))
     classical = {}
     for name in names:
@@ -243,7 +287,7 @@ def _run(command: str, args) -> int:
     learned, seconds, policies = {}, {}, {}
     for algo in algos:
         clock.say(f"training {algo} ({args.seeds} seeds)")
-        metrics = train_algo(algo, args, flags[algo], out / algo)
+        metrics = train_algo(configs[algo], args, out / algo)
         seconds[algo] = train_seconds(metrics)
         clock.tick()
         policies[algo], folders = chosen_checkpoints(metrics, args.policy)
@@ -255,7 +299,8 @@ def _run(command: str, args) -> int:
         for algo in algos
     }
     agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})
-    study = {"settings": vars(args), "agents": agents}
+    settings = {**vars(args), "train_configs": {algo: configs[algo].to_dict() for algo in algos}}
+    study = {"settings": settings, "agents": agents}
     (out / "study.json").write_text(json.dumps(jsonable(study), indent=2))
     study_report.write_markdown(study, out / "study.md")
     study_report.write_figure(study, {**learned, **{n: classical[n] for n in controllers}}, out / "study.png")

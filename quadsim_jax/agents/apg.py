@@ -11,7 +11,6 @@ new episodes; no gradient crosses an update. Checkpoint params are `(normalizer,
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import jax
@@ -20,9 +19,9 @@ import optax
 from flax import struct
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
-from quadsim_jax.adapters.brax import BraxQuadSimEnv
 from quadsim_jax.agents import driver
-from quadsim_jax.agents.configs import APGConfig
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import DEVICE_AXIS, Trainer
 
 # isort: split
@@ -41,11 +40,10 @@ class TrainState:
     key: jax.Array
 
 
-def make_trainer(
-    env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv, config: APGConfig, network_kwargs: dict, devices: int = 1
-) -> Trainer:
-    """The APG update for `env` with envs split over `devices` devices; `eval_env` for evaluation."""
-    wrapped, network = driver.setup("apg", env, config, network_kwargs, devices)
+def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
+    """The APG update of `run_config`, its envs split over `devices` devices."""
+    env, eval_env, wrapped, network = driver.setup(run_config, devices)
+    config = run_config.trainer
     make_policy = ppo_networks.make_inference_fn(network)
     learning_rate = config.learning_rate
     if config.use_schedule:
@@ -53,13 +51,13 @@ def make_trainer(
     optimizer = optax.chain(optax.clip(1.0), optax.adam(learning_rate, b1=config.adam_b1, b2=config.adam_b2))
     local_envs = config.num_envs // devices
 
-    def init(key: jax.Array, device: jax.Array, initial: tuple | None = None) -> TrainState:
+    def init(key: jax.Array, device: jax.Array, initial: AgentParams | None = None) -> TrainState:
         k_policy, k_env, k_train = jax.random.split(key, 3)
         if initial is None:
             normalizer = running_statistics.init_state(specs.Array((env.observation_size,), jnp.dtype("float32")))
             policy_params = network.policy_network.init(k_policy)
         else:  # a checkpoint's (normalizer, policy)
-            normalizer, policy_params = initial
+            normalizer, policy_params = initial.normalizer, initial.policy
         return TrainState(
             optimizer_state=optimizer.init(policy_params),
             policy_params=policy_params,
@@ -109,12 +107,11 @@ def make_trainer(
         )
         return new, metrics
 
-    def params(state: TrainState) -> tuple:
-        return state.normalizer_params, state.policy_params
+    def params(state: TrainState) -> AgentParams:
+        return AgentParams(state.normalizer_params, state.policy_params)
 
     evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
 
 
-make_train = functools.partial(driver.make_train, make_trainer)  # (env, eval_env, config, network_kwargs)
-train = functools.partial(driver.fit, make_trainer)  # (env, eval_env, config, network_kwargs, seeds, progress, ...)
+make_train, train = driver.entry_points(make_trainer)

@@ -1,16 +1,19 @@
 """Agent checkpoints in brax's params format (orbax pytree + network config JSON) and a jittable loader.
 
-A checkpoint folder `<dir>/<step:012d>/` holds the orbax-saved tuple `(normalizer_params, policy_params,
-...)` (PPO adds its value params, for resuming) and `network_config.json`: the algorithm, the network
-factory's keyword arguments, whether observations are normalised, and the observation and action sizes.
+A checkpoint folder `<dir>/<step:012d>/` holds the orbax-saved tuple `(normalizer_params, policy_params[,
+value_params])` (`AgentParams` in order; PPO keeps its value params, for resuming), `network_config.json` (brax's:
+the algorithm, the network factory's keyword arguments, whether observations are normalised, the observation and
+action sizes) and `run_config.json`, the `RunConfig` it was trained with. A checkpoint written before run configs
+were stored loads with `config` None.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import pathlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +21,8 @@ import numpy as np
 
 from quadsim_jax import _brax_compat
 from quadsim_jax.agents import networks as network_lib
+from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
+from quadsim_jax.env import ACTION_SIZE, OBS_SIZE
 from quadsim_jax.rollout import Policy, stateless
 
 # isort: split
@@ -25,7 +30,7 @@ from brax.training import checkpoint as _brax_checkpoint
 from brax.training.agents.sac import networks as _sac_networks
 
 CONFIG_FILE = "network_config.json"
-ALGORITHMS = ("ppo", "sac", "apg")
+RUN_CONFIG_FILE = "run_config.json"
 
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
 _INFERENCE_FNS = {
@@ -35,6 +40,32 @@ _INFERENCE_FNS = {
 }
 
 
+class AgentParams(NamedTuple):
+    """A checkpoint's params: the observation normaliser's statistics, the policy's and (PPO's) the value net's."""
+
+    normalizer: Any  # brax RunningStatisticsState of (observation_size,) arrays
+    policy: Any
+    value: Any = None  # PPO's value network (for resuming); None for SAC and APG
+
+    @classmethod
+    def of(cls, stored) -> AgentParams:
+        """The params of a stored tuple `(normalizer, policy[, value])`."""
+        return cls(*stored)
+
+    def stored(self) -> tuple:
+        """The tuple a checkpoint stores: `(normalizer, policy[, value])`."""
+        return tuple(p for p in self if p is not None)
+
+
+class Checkpoint(NamedTuple):
+    """A loaded checkpoint: its algorithm, brax networks, params and the run config it was trained with."""
+
+    algo: str
+    networks: Any
+    params: AgentParams
+    config: RunConfig | None  # None for a checkpoint saved before run configs were stored
+
+
 def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
     """The network factory for `algo` with `kwargs` bound (hidden sizes, activation, policy structure):
     `quadsim_jax.agents.networks.make_<algo>_networks`, brax's with the policy's structural options."""
@@ -42,29 +73,22 @@ def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
     return functools.partial(getattr(network_lib, _FACTORIES[algo]), **kwargs)
 
 
-def save(
-    directory: str | pathlib.Path,
-    step: int,
-    params: tuple,
-    algo: str,
-    network_kwargs: dict[str, Any],
-    normalize_observations: bool,
-    observation_size: int,
-    action_size: int,
-) -> pathlib.Path:
-    """Writes `params` and the network config to `directory/<step:012d>`; returns that folder."""
-    _check_algo(algo)
-    config = _brax_checkpoint.network_config(
-        observation_size=observation_size,
-        action_size=action_size,
-        normalize_observations=normalize_observations,
-        network_factory=network_factory(algo, **network_kwargs),
+def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: RunConfig) -> pathlib.Path:
+    """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>`;
+    returns that folder."""
+    network = _brax_checkpoint.network_config(
+        observation_size=OBS_SIZE,
+        action_size=ACTION_SIZE,
+        normalize_observations=config.trainer.normalize_observations,
+        network_factory=network_factory(config.algo, **network_lib.factory_kwargs(config.network)),
     )
-    config.algo = algo
-    _brax_compat.drop_unset_kwargs(config)
-    params = jax.tree.map(jax.device_get, params)
-    _brax_checkpoint.save(pathlib.Path(directory).absolute(), step, params, config, CONFIG_FILE)
-    return pathlib.Path(directory).absolute() / f"{step:012d}"
+    network.algo = config.algo
+    _brax_compat.drop_unset_kwargs(network)
+    stored = jax.tree.map(jax.device_get, AgentParams(*params).stored())
+    folder = pathlib.Path(directory).absolute() / f"{step:012d}"
+    _brax_checkpoint.save(pathlib.Path(directory).absolute(), step, stored, network, CONFIG_FILE)
+    (folder / RUN_CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=2))
+    return folder
 
 
 def resolve(path: str | pathlib.Path) -> pathlib.Path:
@@ -89,11 +113,11 @@ def resolve(path: str | pathlib.Path) -> pathlib.Path:
     return max(folder for folder in found if folder.parent == runs[0])
 
 
-def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:
-    """`(algo, networks, params)` of the checkpoint at `path` (see `resolve`).
+def load(path: str | pathlib.Path) -> Checkpoint:
+    """The checkpoint at `path` (see `resolve`).
 
-    Raises ValueError naming the file for an unreadable config or parameter file, and for a config whose
-    observation size disagrees with the stored normaliser or network.
+    Raises ValueError naming the file for an unreadable network config, run config or parameter file, and for a
+    config whose observation size disagrees with the stored normaliser or network.
     """
     path = resolve(path)
     try:
@@ -104,28 +128,43 @@ def load(path: str | pathlib.Path) -> tuple[str, Any, tuple]:
     _check_algo(algo)
     networks = _brax_checkpoint.get_network(config, network_factory(algo))
     try:
-        params = tuple(_brax_checkpoint.load(path))
+        params = AgentParams.of(_brax_checkpoint.load(path))
     except Exception as error:  # noqa: BLE001 - orbax raises many types for a damaged folder
         raise ValueError(f"{path} holds no readable parameters (orbax: {type(error).__name__}: {error})") from None
     _check_sizes(path, config, params, networks)
-    return algo, networks, params
+    return Checkpoint(algo, networks, params, _load_run_config(path, algo))
 
 
-def _check_sizes(path: pathlib.Path, config: Any, params: tuple, networks: Any) -> None:
+def _load_run_config(path: pathlib.Path, algo: str) -> RunConfig | None:
+    """The run config saved beside the params; None where the checkpoint predates it."""
+    if not (path / RUN_CONFIG_FILE).is_file():
+        return None
+    try:
+        run_config = RunConfig.from_dict(json.loads((path / RUN_CONFIG_FILE).read_text()))
+    except (ValueError, TypeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path / RUN_CONFIG_FILE} is not a readable run config: {error}") from None
+    if run_config.algo != algo:
+        raise ValueError(f"{path / RUN_CONFIG_FILE} is a {run_config.algo} config, but {CONFIG_FILE} says {algo}")
+    return run_config
+
+
+def _check_sizes(path: pathlib.Path, config: Any, params: AgentParams, networks: Any) -> None:
     """Refuses a config whose observation size disagrees with the stored arrays."""
     size = int(
         config.observation_size
         if not isinstance(config.observation_size, (tuple, list))
         else config.observation_size[-1]
     )
-    stored = jax.tree.leaves(params[0])
-    mean = getattr(params[0], "mean", None)
+    stored = jax.tree.leaves(params.normalizer)
+    mean = getattr(params.normalizer, "mean", None)
     if mean is not None and stored and np.shape(mean)[-1:] != (size,):
         raise ValueError(
             f"{path / CONFIG_FILE} says observation_size {size}, but the stored normaliser has {np.shape(mean)[-1]}"
         )
     try:
-        jax.eval_shape(lambda p: networks.policy_network.apply(params[0], p, jnp.zeros((1, size))), params[1])
+        jax.eval_shape(
+            lambda p: networks.policy_network.apply(params.normalizer, p, jnp.zeros((1, size))), params.policy
+        )
     except (TypeError, ValueError) as error:
         raise ValueError(
             f"{path / CONFIG_FILE} says observation_size {size}, which the stored policy cannot take: {error}"
@@ -134,14 +173,12 @@ def _check_sizes(path: pathlib.Path, config: Any, params: tuple, networks: Any) 
 
 def load_config(path: str | pathlib.Path) -> dict[str, Any]:
     """The saved network config as a plain dict (activation by name)."""
-    import json
-
     return json.loads((resolve(path) / CONFIG_FILE).read_text())
 
 
-def make_inference(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Callable:
+def make_inference(algo: str, networks: Any, params: AgentParams, deterministic: bool = True) -> Callable:
     """brax's `policy(obs, key) -> (action, extras)` for `algo` from its networks and params."""
-    return _INFERENCE_FNS[algo](networks)(tuple(params[:2]), deterministic=deterministic)
+    return _INFERENCE_FNS[algo](networks)((params.normalizer, params.policy), deterministic=deterministic)
 
 
 def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
@@ -149,10 +186,11 @@ def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
 
     A stochastic policy (`deterministic=False`) draws its noise from the key given to `Policy.init`.
     """
-    return make_policy(*load(path), deterministic=deterministic)
+    loaded = load(path)
+    return make_policy(loaded.algo, loaded.networks, loaded.params, deterministic=deterministic)
 
 
-def make_policy(algo: str, networks: Any, params: tuple, deterministic: bool = True) -> Policy:
+def make_policy(algo: str, networks: Any, params: AgentParams, deterministic: bool = True) -> Policy:
     """The `quadsim_jax.Policy` of `algo`'s networks at `params` (see `load_policy`)."""
     inference = make_inference(algo, networks, params, deterministic)
     if deterministic:
@@ -165,7 +203,7 @@ def make_policy(algo: str, networks: Any, params: tuple, deterministic: bool = T
     return Policy(init=lambda key: key, apply=apply)
 
 
-def load_population(paths, deterministic: bool = True) -> tuple[Callable[[tuple], Policy], tuple]:
+def load_population(paths, deterministic: bool = True) -> tuple[Callable[[AgentParams], Policy], AgentParams]:
     """`(policy_of, params)`: the checkpoints at `paths` (one network config, e.g. a run's seeds) as parameters
     stacked on a leading axis and the jittable `policy_of(p) -> Policy` of one row (the mean action by
     default), for `quadsim_jax.evaluation.evaluate_population`.
@@ -179,11 +217,13 @@ def load_population(paths, deterministic: bool = True) -> tuple[Callable[[tuple]
     if len(configs) > 1:
         raise ValueError(f"checkpoints must share one network config to stack; {paths} hold {len(configs)}")
     loaded = [load(path) for path in paths]
-    algo, networks = loaded[0][:2]
-    params = jax.tree.map(lambda *leaves: np.stack(leaves), *[tuple(p[:2]) for _, _, p in loaded])
+    algo, networks = loaded[0].algo, loaded[0].networks
+    policies = [AgentParams(c.params.normalizer, c.params.policy) for c in loaded]
+    params = jax.tree.map(lambda *leaves: np.stack(leaves), *policies)
     return functools.partial(make_policy, algo, networks, deterministic=deterministic), params
 
 
 def _check_algo(algo: str) -> None:
+    """Raises ValueError unless `algo` is one of `ALGORITHMS`."""
     if algo not in ALGORITHMS:
         raise ValueError(f"algo must be one of {ALGORITHMS}; got {algo!r}")

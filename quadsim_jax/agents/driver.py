@@ -11,15 +11,19 @@ from __future__ import annotations
 import math
 import operator
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
-from quadsim_jax.adapters.brax import wrap_for_training
+from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
+from quadsim_jax.agents import networks as network_lib
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
+from quadsim_jax.env import make
 from quadsim_jax.rollout import rollout, stateless
 
 # isort: split
@@ -35,10 +39,10 @@ FAST_INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 class Trainer(NamedTuple):
     """Pure functions of one seed on one device; `update` and `init` call collectives over `DEVICE_AXIS`."""
 
-    init: Callable[[jax.Array, jax.Array, tuple | None], Any]  # (seed key, device index, start params) -> state
+    init: Callable[[jax.Array, jax.Array, AgentParams | None], Any]  # (seed key, device index, start params) -> state
     update: Callable[[Any], tuple[Any, dict[str, jax.Array]]]  # one training step
     evaluate: Callable[[Any, jax.Array], jax.Array]  # (state, key) -> (num_eval_envs,) total rewards
-    params: Callable[[Any], tuple]  # state -> the checkpoint's params, `(normalizer, policy, ...)`
+    params: Callable[[Any], AgentParams]  # state -> the checkpoint's params
 
 
 class Schedule(NamedTuple):
@@ -59,8 +63,8 @@ class Schedule(NamedTuple):
 class TrainResult(NamedTuple):
     """What `train` returns: per seed, the final and the best-evaluated checkpoint params."""
 
-    params: list[tuple]
-    best_params: list[tuple]  # the params of each seed's best mean evaluation reward
+    params: list[AgentParams]
+    best_params: list[AgentParams]  # the params of each seed's best mean evaluation reward
     best_steps: list[int]  # env steps at which each seed's best params were evaluated
     history: list[dict[str, Any]]  # one entry per evaluation: env_steps, wall_s, eval_rewards (seeds, episodes), ...
 
@@ -71,15 +75,23 @@ def local_devices(max_devices_per_host: int = 0) -> list[jax.Device]:
     return devices[:max_devices_per_host] if max_devices_per_host else devices
 
 
-def setup(algo: str, env, config, network_kwargs: dict, devices: int):
-    """`config` validated for `devices`; the training env vmapped with its auto-reset, and `algo`'s networks with
-    the observation normaliser where the config asks for it."""
+def training_envs(config: RunConfig) -> tuple[BraxQuadSimEnv, BraxQuadSimEnv]:
+    """The training env of `config` and its validation battery's env: the training settings with random
+    references and attitudes, and termination on."""
+    settings = config.env_settings()
+    validation = {**settings, "reference_mode": "random", "random_initial_attitude": True}
+    return BraxQuadSimEnv(make(**settings)), BraxQuadSimEnv(make(**{**validation, "terminate_on_soft_limit": True}))
+
+
+def setup(config: RunConfig, devices: int):
+    """`config` validated for `devices`: the training and validation envs, the training env vmapped with its
+    auto-reset, and the networks with the observation normaliser where the config asks for it."""
     config.validate(devices)
-    normalize = running_statistics.normalize if config.normalize_observations else (lambda x, y: x)
-    network = checkpoint.network_factory(algo, **network_kwargs)(
-        env.observation_size, env.action_size, preprocess_observations_fn=normalize
-    )
-    return wrap_for_training(env, env.episode_length), network
+    env, eval_env = training_envs(config)
+    normalize = running_statistics.normalize if config.trainer.normalize_observations else (lambda x, y: x)
+    factory = checkpoint.network_factory(config.algo, **network_lib.factory_kwargs(config.network))
+    network = factory(env.observation_size, env.action_size, preprocess_observations_fn=normalize)
+    return env, eval_env, wrap_for_training(env, env.episode_length), network
 
 
 def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -> jax.Array:
@@ -92,24 +104,23 @@ def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -
     return jax.vmap(episode)(jax.random.split(key, episodes))
 
 
-def policy_evaluator(make_policy: Callable, params: Callable[[Any], tuple], eval_env, config) -> Callable:
-    """`evaluate(state, key)` of a trainer: the validation returns of the policy `make_policy(params(state)[:2])`
-    (normaliser and policy params), its mean action where `config.deterministic_eval`."""
+def policy_evaluator(make_policy: Callable, params: Callable[[Any], AgentParams], eval_env, config) -> Callable:
+    """`evaluate(state, key)` of a trainer: the validation returns of brax's policy `make_policy((normalizer,
+    policy))` of `params(state)`, its mean action where `config.deterministic_eval`."""
 
     def evaluate(state, key: jax.Array) -> jax.Array:
-        act = make_policy(params(state)[:2], deterministic=config.deterministic_eval)
+        agent = params(state)
+        act = make_policy((agent.normalizer, agent.policy), deterministic=config.deterministic_eval)
         return validation_returns(eval_env, act, key, config.num_eval_envs)
 
     return evaluate
 
 
-def make_train(make_trainer: Callable[..., Trainer], env, eval_env, config, network_kwargs: dict) -> Callable:
-    """`train(key) -> (state, metrics per update)` on one device: jittable and vmappable over keys.
-
-    `make_trainer(env, eval_env, config, network_kwargs, devices)` is a trainer module's (`ppo`, `sac`, `apg`).
-    """
-    trainer = make_trainer(env, eval_env, config, network_kwargs, 1)
-    num_updates = config.num_epochs * config.updates_per_eval
+def make_train(make_trainer: Callable[[RunConfig, int], Trainer], config: RunConfig) -> Callable:
+    """`train(key) -> (state, metrics per update)` of `make_trainer(config, 1)` on one device: jittable and
+    vmappable over keys."""
+    trainer = make_trainer(config, 1)
+    num_updates = config.trainer.num_epochs * config.trainer.updates_per_eval
 
     def train(key: jax.Array):
         def on_device(key):
@@ -124,19 +135,47 @@ def make_train(make_trainer: Callable[..., Trainer], env, eval_env, config, netw
 
 
 def fit(
-    make_trainer: Callable[..., Trainer],
-    env,
-    eval_env,
-    config,
-    network_kwargs: dict,
-    seeds: list[int],
+    make_trainer: Callable[[RunConfig, int], Trainer],
+    config: RunConfig,
+    seeds: Sequence[int] | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
-    initial_params: tuple | None = None,
+    initial_params: AgentParams | None = None,
 ) -> TrainResult:
-    """`train` of `make_trainer(env, eval_env, config, network_kwargs, devices)` over the local devices."""
-    devices = local_devices(config.max_devices_per_host)
-    trainer = make_trainer(env, eval_env, config, network_kwargs, len(devices))
-    return train(trainer, Schedule.of(config), seeds, devices, progress, initial_params)
+    """`train` of `make_trainer(config, devices)` over the local devices, for `seeds` (default: the config's)."""
+    devices = local_devices(config.trainer.max_devices_per_host)
+    trainer = make_trainer(config, len(devices))
+    seeds = config.run.seed_list if seeds is None else list(seeds)
+    return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params)
+
+
+def entry_points(make_trainer: Callable[[RunConfig, int], Trainer]) -> tuple[Callable, Callable]:
+    """`(make_train, train)` of a trainer module, each taking a `RunConfig` of its algorithm (default: the
+    `RunConfig.default` that `python -m train <algo>` runs)."""
+    algo = make_trainer.__module__.rsplit(".", 1)[-1]
+
+    def config_of(config: RunConfig | None) -> RunConfig:
+        config = RunConfig.default(algo) if config is None else config
+        if config.algo != algo:
+            raise ValueError(f"config must be a {algo} RunConfig; got a {config.algo} one")
+        return config
+
+    def make_train_(config: RunConfig | None = None) -> Callable:
+        return make_train(make_trainer, config_of(config))
+
+    def train_(
+        config: RunConfig | None = None,
+        seeds: Sequence[int] | None = None,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+        initial_params: AgentParams | None = None,
+    ) -> TrainResult:
+        return fit(make_trainer, config_of(config), seeds, progress, initial_params)
+
+    make_train_.__doc__ = f"`train(key)` of {algo.upper()} on one device, jittable and vmappable over keys."
+    train_.__doc__ = (
+        f"{algo.upper()} for every seed of `seeds` (default: the config's) in one program over the local devices; "
+        "`progress(entry)` after each evaluation, `initial_params` (a checkpoint's) start every seed."
+    )
+    return make_train_, train_
 
 
 def train(
@@ -145,7 +184,7 @@ def train(
     seeds: list[int],
     devices: list[jax.Device],
     progress: Callable[[dict[str, Any]], None] | None = None,
-    initial_params: tuple | None = None,
+    initial_params: AgentParams | None = None,
 ) -> TrainResult:
     """Trains every seed at once over `devices`; `progress(entry)` after each evaluation.
 
@@ -197,12 +236,12 @@ def train(
         if progress is not None:
             progress(entry)
 
-    def learned(states) -> list[tuple]:
+    def learned(states) -> list[AgentParams]:
         every = jax.device_get(checkpoint_params(states))
         return [jax.tree.map(operator.itemgetter(i), every) for i in range(len(seeds))]
 
     best_reward = [-math.inf] * len(seeds)
-    best_params: list[tuple | None] = [None] * len(seeds)
+    best_params: list[AgentParams | None] = [None] * len(seeds)
     best_steps = [0] * len(seeds)
 
     def keep_best(steps: int, rewards: jax.Array) -> None:

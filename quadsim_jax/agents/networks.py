@@ -14,8 +14,9 @@
 - `anchored_policy`: the action mean minus its value at zero error, `m(obs) - m(0)`: no offset either, at
   one extra network row per batch instead of twice the work, but not odd.
 
-All are off by default here (brax's networks); `python -m train ppo`, `sac` and `apg` turn on the first two,
-and `sac` the per-axis critic (see `--help`).
+The factories keep brax's defaults (all off), so they can stand in for brax's own; `quadsim_jax.agents.configs`'
+network configs, the defaults of the library's trainers and of `python -m train`, turn on the first two and SAC's
+per-axis critic. `factory_kwargs` gives a factory those settings.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import jax.numpy as jnp
 from flax import linen
 
 from quadsim_jax import _brax_compat
+from quadsim_jax.agents.configs import NetworkConfig
 
 # isort: split
 from brax.training import networks as _networks
@@ -93,6 +95,12 @@ class PerAxisQ(linen.Module):
             for _ in range(self.n_critics)
         ]
         return jnp.sum(jnp.concatenate(critics, axis=-1), axis=-2)  # (..., 3, n_critics) summed over the axes
+
+
+def factory_kwargs(config: NetworkConfig) -> dict[str, Any]:
+    """The factory's keyword arguments of a network config, the activation as brax's function."""
+    kwargs = config.factory_kwargs()
+    return {**kwargs, "activation": _networks.ACTIVATION[kwargs["activation"]]}
 
 
 def make_ppo_networks(

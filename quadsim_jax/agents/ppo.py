@@ -23,9 +23,9 @@ import optax
 from flax import struct
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
-from quadsim_jax.adapters.brax import BraxQuadSimEnv
 from quadsim_jax.agents import driver
-from quadsim_jax.agents.configs import PPOConfig
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import DEVICE_AXIS, Trainer
 
 # isort: split
@@ -48,11 +48,10 @@ class TrainState:
     env_steps: jax.Array  # () int32 env steps of this seed, all devices together
 
 
-def make_trainer(
-    env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv, config: PPOConfig, network_kwargs: dict, devices: int = 1
-) -> Trainer:
-    """The PPO update for `env` with envs split over `devices` devices; `eval_env` for evaluation."""
-    wrapped, network = driver.setup("ppo", env, config, network_kwargs, devices)
+def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
+    """The PPO update of `run_config`, its envs split over `devices` devices."""
+    env, eval_env, wrapped, network = driver.setup(run_config, devices)
+    config = run_config.trainer
     make_policy = ppo_networks.make_inference_fn(network)
     adaptive_kl = config.learning_rate_schedule == "ADAPTIVE_KL"
     adam = optax.inject_hyperparams(optax.adam) if adaptive_kl else optax.adam
@@ -78,7 +77,7 @@ def make_trainer(
             return normalizer
         return running_statistics.update(normalizer, observation, pmap_axis_name=DEVICE_AXIS)
 
-    def init(key: jax.Array, device: jax.Array, initial: tuple | None = None) -> TrainState:
+    def init(key: jax.Array, device: jax.Array, initial: AgentParams | None = None) -> TrainState:
         k_policy, k_value, k_env, k_train = jax.random.split(key, 4)
         if initial is None:
             normalizer = running_statistics.init_state(specs.Array((env.observation_size,), jnp.dtype("float32")))
@@ -86,7 +85,7 @@ def make_trainer(
                 policy=network.policy_network.init(k_policy), value=network.value_network.init(k_value)
             )
         else:  # a checkpoint's (normalizer, policy, value)
-            normalizer, policy, value = initial
+            normalizer, policy, value = initial.normalizer, initial.policy, initial.value
             params = ppo_losses.PPONetworkParams(policy=policy, value=value)
         return TrainState(
             optimizer_state=optimizer.init(params),
@@ -170,12 +169,11 @@ def make_trainer(
         )
         return new, metrics
 
-    def params(state: TrainState) -> tuple:
-        return state.normalizer_params, state.params.policy, state.params.value
+    def params(state: TrainState) -> AgentParams:
+        return AgentParams(state.normalizer_params, state.params.policy, state.params.value)
 
     evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
 
 
-make_train = functools.partial(driver.make_train, make_trainer)  # (env, eval_env, config, network_kwargs)
-train = functools.partial(driver.fit, make_trainer)  # (env, eval_env, config, network_kwargs, seeds, progress, ...)
+make_train, train = driver.entry_points(make_trainer)

@@ -13,7 +13,6 @@ brax's.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import jax
@@ -22,9 +21,9 @@ import optax
 from flax import struct
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
-from quadsim_jax.adapters.brax import BraxQuadSimEnv
 from quadsim_jax.agents import driver, replay
-from quadsim_jax.agents.configs import SACConfig
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import DEVICE_AXIS, Trainer
 
 # isort: split
@@ -51,11 +50,10 @@ class TrainState:
     key: jax.Array
 
 
-def make_trainer(
-    env: BraxQuadSimEnv, eval_env: BraxQuadSimEnv, config: SACConfig, network_kwargs: dict, devices: int = 1
-) -> Trainer:
-    """The SAC update for `env` with envs split over `devices` devices; `eval_env` for evaluation."""
-    wrapped, network = driver.setup("sac", env, config, network_kwargs, devices)
+def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
+    """The SAC update of `run_config`, its envs split over `devices` devices."""
+    env, eval_env, wrapped, network = driver.setup(run_config, devices)
+    config = run_config.trainer
     make_policy = sac_networks.make_inference_fn(network)
     alpha_optimizer = optax.adam(config.alpha_learning_rate)
     policy_optimizer = optax.adam(config.learning_rate)
@@ -93,12 +91,12 @@ def make_trainer(
         buffer_state = replay_buffer.insert(state.buffer_state, transitions)
         return state.replace(normalizer_params=normalizer, env_state=env_state, buffer_state=buffer_state)
 
-    def init(key: jax.Array, device: jax.Array, initial: tuple | None = None) -> TrainState:
+    def init(key: jax.Array, device: jax.Array, initial: AgentParams | None = None) -> TrainState:
         k_policy, k_q, k_env, k_prefill, k_train = jax.random.split(key, 5)
         policy_params = network.policy_network.init(k_policy)
         normalizer = running_statistics.init_state(specs.Array(observation.shape, jnp.dtype("float32")))
         if initial is not None:  # a checkpoint's (normalizer, policy); the critic starts afresh, as brax's
-            normalizer, policy_params = initial
+            normalizer, policy_params = initial.normalizer, initial.policy
         q_params = network.q_network.init(k_q)
         log_alpha = jnp.zeros((), jnp.float32)
         state = TrainState(
@@ -176,8 +174,8 @@ def make_trainer(
         state, metrics = jax.lax.scan(lambda s, batch: sgd_step(s, *batch), state, (minibatches, keys))
         return state.replace(key=key), jax.tree.map(jnp.mean, metrics)
 
-    def params(state: TrainState) -> tuple:
-        return state.normalizer_params, state.policy_params
+    def params(state: TrainState) -> AgentParams:
+        return AgentParams(state.normalizer_params, state.policy_params)
 
     evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
@@ -195,5 +193,4 @@ def temperature_loss(network: sac_networks.SACNetworks, target_entropy: float):
     return loss
 
 
-make_train = functools.partial(driver.make_train, make_trainer)  # (env, eval_env, config, network_kwargs)
-train = functools.partial(driver.fit, make_trainer)  # (env, eval_env, config, network_kwargs, seeds, progress, ...)
+make_train, train = driver.entry_points(make_trainer)

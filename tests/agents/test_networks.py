@@ -7,6 +7,8 @@ import pytest
 from brax.training.acme import running_statistics, specs  # noqa: E402
 
 from quadsim_jax.agents import checkpoint, networks
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
 
 SMALL = {"policy_hidden_layer_sizes": (16, 16), "value_hidden_layer_sizes": (8,)}
 OPTIONS = [
@@ -89,23 +91,23 @@ def test_invalid_per_axis_settings_raise():
 
 
 def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
-    options = {"odd_policy": True, "per_axis_policy": True}
-    nets = checkpoint.network_factory("ppo", **SMALL, **options)(
+    config = RunConfig.default("ppo").replace(network=SMALL)  # odd and per axis, the defaults
+    nets = checkpoint.network_factory("ppo", **networks.factory_kwargs(config.network))(
         6, 3, preprocess_observations_fn=running_statistics.normalize
     )
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     normaliser = running_statistics.update(normaliser, 0.5 + jax.random.normal(jax.random.PRNGKey(4), (256, 6)))
-    params = (
+    params = AgentParams(
         normaliser,
         nets.policy_network.init(jax.random.PRNGKey(5)),
         nets.value_network.init(jax.random.PRNGKey(6)),
     )
-    folder = checkpoint.save(tmp_path, 7, params, "ppo", {**SMALL, **options}, True, 6, 3)
+    folder = checkpoint.save(tmp_path, 7, params, config)
     assert checkpoint.load_config(folder)["network_factory_kwargs"]["per_axis_policy"] is True
     policy = checkpoint.load_policy(folder)
     obs = jax.random.normal(jax.random.PRNGKey(7), (16, 6))
     act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
-    expected = np.tanh(_loc(nets.policy_network.apply(normaliser, params[1], obs)))
+    expected = np.tanh(_loc(nets.policy_network.apply(normaliser, params.policy, obs)))
     np.testing.assert_allclose(np.asarray(act(obs)), expected, atol=1e-6)
     np.testing.assert_allclose(np.asarray(act(-obs)), -expected, atol=1e-6)
 
@@ -125,7 +127,8 @@ def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, alg
     moved = _loc(nets.policy_network.apply(normaliser, params[1], obs.at[:, 0].add(1.0)))
     np.testing.assert_allclose(moved[:, 1:], _loc(out)[:, 1:], atol=1e-6)  # phi's error moves phi's action only
     np.testing.assert_allclose(_scale(nets.policy_network.apply(normaliser, params[1], -obs)), _scale(out), atol=1e-6)
-    folder = checkpoint.save(tmp_path, 3, params, algo, {"hidden_layer_sizes": (16, 16), **options}, True, 6, 3)
+    config = RunConfig.default(algo).replace(network={"hidden_layer_sizes": (16, 16)})  # brax's activations
+    folder = checkpoint.save(tmp_path, 3, AgentParams(*params), config)
     assert checkpoint.load_config(folder)["network_factory_kwargs"]["odd_policy"] is True
     policy = checkpoint.load_policy(folder)
     act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])

@@ -5,50 +5,50 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from quadsim_jax import make
-from quadsim_jax.adapters.brax import BraxQuadSimEnv
 from quadsim_jax.agents import apg, driver, ppo, sac
-from quadsim_jax.agents.configs import APGConfig, PPOConfig, SACConfig
+from quadsim_jax.agents.configs import RunConfig
 
-STRUCTURE = {"odd_policy": True, "per_axis_policy": True}
+TRAIN_ENV = {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 1.0}
 TRAINERS = {
     "ppo": (
         ppo,
-        PPOConfig(
-            num_timesteps=16 * 4 * 8 * 6, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
-            num_updates_per_batch=2, num_evals=4,
+        RunConfig.default("ppo").replace(
+            trainer=dict(
+                num_timesteps=16 * 4 * 8 * 6, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
+                num_updates_per_batch=2, num_evals=4,
+            ),
+            network={"policy_hidden_layer_sizes": (8,), "value_hidden_layer_sizes": (16, 16)},
+            env=TRAIN_ENV,
         ),
-        {"policy_hidden_layer_sizes": (8,), "value_hidden_layer_sizes": (16, 16), "activation": jax.nn.swish},
     ),
     "sac": (
         sac,
-        SACConfig(
-            num_timesteps=256 + 16 * 600, num_envs=16, min_replay_size=256, batch_size=64, grad_updates_per_step=4,
-            learning_rate=3e-3, num_evals=4,
+        RunConfig.default("sac").replace(
+            trainer=dict(
+                num_timesteps=256 + 16 * 600, num_envs=16, min_replay_size=256, batch_size=64,
+                grad_updates_per_step=4, learning_rate=3e-3, num_evals=4,
+            ),
+            network={"hidden_layer_sizes": (16, 16), "per_axis_critic": False},
+            env=TRAIN_ENV,
         ),
-        {"hidden_layer_sizes": (16, 16), "activation": jax.nn.relu},
     ),
     "apg": (
         apg,
-        APGConfig(num_timesteps=16 * 16 * 60, num_envs=16, horizon_length=16, num_evals=4, learning_rate=1e-2),
-        {"hidden_layer_sizes": (8, 8), "activation": jax.nn.elu},
+        RunConfig.default("apg").replace(
+            trainer=dict(num_timesteps=16 * 16 * 60, num_envs=16, horizon_length=16, num_evals=4, learning_rate=1e-2),
+            network={"hidden_layer_sizes": (8, 8)},
+            env=TRAIN_ENV,
+        ),
     ),
 }  # fmt: skip
-TRAIN_ENV = {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 1.0}
 # The final battery cost, at most this share of zero torque's. PPO learns too slowly per env step for a budget
-# this small: its learning test is tests/train/test_brax_agents.py::test_short_ppo_run_learns.
+# this small: its learning test is tests/train/test_trainers_cli.py::test_short_ppo_run_learns.
 LEARNED = {"sac": 0.6, "apg": 0.4}
-
-
-def _envs():
-    env = BraxQuadSimEnv(make(**TRAIN_ENV))
-    validation = BraxQuadSimEnv(make(**{**TRAIN_ENV, "reference_mode": "random", "terminate_on_soft_limit": True}))
-    return env, validation
 
 
 def _train(trainer, config, seeds) -> driver.TrainResult:
     """`trainer` over `seeds` on one device, as `<algo>.train` runs it."""
-    return driver.train(trainer, driver.Schedule.of(config), seeds, driver.local_devices(1))
+    return driver.train(trainer, driver.Schedule.of(config.trainer), seeds, driver.local_devices(1))
 
 
 def _distance(a, b) -> float:
@@ -58,10 +58,9 @@ def _distance(a, b) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", list(TRAINERS))
 def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from_params(algo):
-    module, config, network = TRAINERS[algo]
-    network = {**network, **STRUCTURE}
-    env, validation = _envs()
-    trainer = module.make_trainer(env, validation, config, network)
+    module, config = TRAINERS[algo]
+    _, validation = driver.training_envs(config)
+    trainer = module.make_trainer(config)
     traces = []
 
     def update(state):
@@ -69,12 +68,13 @@ def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from
         return trainer.update(state)
 
     together = _train(trainer._replace(update=update), config, [3, 4])
-    assert len(together.history) == config.num_evals and len(traces) == 1  # every epoch and seed: one compiled update
+    # every epoch and seed: one compiled update
+    assert len(together.history) == config.trainer.num_evals and len(traces) == 1
 
     # It learns (the final battery cost well under zero torque's).
     if algo in LEARNED:
         zero = jax.jit(driver.validation_returns, static_argnums=(0, 1, 3))(
-            validation, lambda obs, key: (jnp.zeros(3), {}), jax.random.PRNGKey(0), config.num_eval_envs
+            validation, lambda obs, key: (jnp.zeros(3), {}), jax.random.PRNGKey(0), config.trainer.num_eval_envs
         )
         final = np.mean(together.history[-1]["eval_rewards"], axis=-1)
         assert np.all(final > LEARNED[algo] * float(np.mean(zero))), (final, np.mean(zero))
@@ -92,19 +92,19 @@ def test_seeds_in_one_program_learn_each_as_alone_with_one_trace_and_resume_from
     init = jax.vmap(trainer.init, in_axes=(0, None, None), axis_name=driver.DEVICE_AXIS)  # a device axis of one
     state = jax.tree.map(lambda x: x[0], init(jax.random.PRNGKey(9)[None], 0, params))
     started = trainer.params(state)
-    assert _distance(started[1:], params[1:]) == 0.0
+    assert _distance((started.policy, started.value), (params.policy, params.value)) == 0.0
     if algo == "sac":  # the replay prefill goes on updating the checkpoint's normaliser, as brax's SAC does
-        assert int(started[0].count) == int(params[0].count) + config.prefill_steps
+        assert int(started.normalizer.count) == int(params.normalizer.count) + config.trainer.prefill_steps
         return
-    assert _distance(started[0], params[0]) == 0.0
+    assert _distance(started.normalizer, params.normalizer) == 0.0
     returns = jax.jit(trainer.evaluate)(state, jax.random.PRNGKey(0))  # the driver's validation key
     np.testing.assert_allclose(returns, together.history[-1]["eval_rewards"][1], rtol=1e-5)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "apg"])
 def test_init_compiled_at_o1_starts_from_the_same_state_to_the_bit(algo):
-    module, config, kwargs = TRAINERS[algo]
-    trainer = module.make_trainer(*_envs(), config, {**kwargs, **STRUCTURE})
+    module, config = TRAINERS[algo]
+    trainer = module.make_trainer(config)
     init = jax.jit(lambda key: trainer.init(key, jnp.zeros((), jnp.int32), None))
     lowered = init.lower(jax.random.PRNGKey(3))
     fast = lowered.compile(driver.FAST_INIT_COMPILER_OPTIONS)(jax.random.PRNGKey(3))

@@ -11,11 +11,11 @@ import sys
 import numpy as np
 import pytest
 
-from train import brax_agents, study
+from train import study, trainers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 PPO = "--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
-# One learned algorithm: SAC and APG share PPO's path (`quadsim_jax.agents.driver`, `train.brax_agents`).
+# One learned algorithm: SAC and APG share PPO's path (`quadsim_jax.agents.driver`, `train.trainers`).
 STUDY = ["study", "--algos", "ppo", "--seeds", "3", "--controllers", "LQR", "--episodes", "2", "--train-args"]
 STUDY += [f"ppo={PPO}"]
 
@@ -94,11 +94,11 @@ def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
 
 
 def test_the_flags_are_in_the_help_and_bad_ones_exit_2(capsys):
-    for main, command in ((brax_agents.main, "ppo"), (study.main, "study")):
+    for main, command in ((trainers.main, "ppo"), (study.main, "study")):
         with pytest.raises(SystemExit):
             main(command, ["--help"])
         text = capsys.readouterr().out
         assert all(flag in text for flag in ("--coordinator", "--num-processes", "--process-id", "jax.distributed"))
-    assert brax_agents.main("ppo", ["--num-processes", "2", "--process-id", "2"]) == 2
+    assert trainers.main("ppo", ["--num-processes", "2", "--process-id", "2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--process-id" in err

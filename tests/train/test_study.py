@@ -42,6 +42,16 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0  # resumed: nothing retrains
     assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
     assert "training ppo" in capsys.readouterr().out
+    # Resumed with other settings, the cached results would answer another question: refused, nothing changed.
+    other_budget = TINY_PPO.replace("20000", "10000")
+    for changed, says in (
+        ([*argv[:-2], "--episodes", "4", *argv[-2:], "--train-args", TINY_PPO], "evaluated with"),
+        ([*argv, "--train-args", other_budget], "ppo training of another config"),
+        ([*argv[:3], "3", *argv[4:], "--train-args", TINY_PPO], "ppo training of another config"),
+    ):
+        assert study.main("study", changed) == 2
+        assert says in capsys.readouterr().err
+    assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
 
 
 @pytest.mark.parametrize(
@@ -52,6 +62,9 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
         (["--seeds", "1"], "--seeds"),
         (["--train-args", "sac=--num-timesteps 10"], "--train-args"),
         (["--train-args", "ppo=--num-timesteps abc"], "--num-timesteps"),
+        (["--train-args", "ppo=--seeds 1"], "--seeds"),
+        (["--train-args", "ppo=--out elsewhere"], "--out"),
+        (["--train-args", "ppo=--num-envs 30"], "num_envs"),
     ],
 )
 def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):

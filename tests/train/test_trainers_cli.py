@@ -15,8 +15,9 @@ import pytest
 from PIL import Image
 
 from quadsim_jax import make_paper_eval, make_params, rollout, stateless
-from quadsim_jax.agents import checkpoint
-from train import brax_agents
+from quadsim_jax.agents import checkpoint, ppo
+from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
+from train import flags, trainers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["--num-envs", "32", "--num-evals", "2"]
@@ -64,17 +65,18 @@ def test_short_ppo_run_learns(tmp_path):
     zero, random = _zero_torque_reward(), _random_policy_reward()
     assert zero == pytest.approx(-16.4, abs=0.1)
     out = tmp_path / "run"
-    assert brax_agents.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
+    assert trainers.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
     learned = _paper_reward(out)
     assert learned > 0.5 * zero and learned > 0.5 * random, (learned, zero, random)
 
 
-def _check_run_folder(out: pathlib.Path, algo: str) -> None:
-    names = ("config.json", "metrics.json", "metrics.md", "metrics.csv", "training_log.csv", "training_curve.png")
-    for name in (*names, "step_response.png", "figure2.png", "attitude.gif"):
+def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
+    names = ("config.json", "run.json", "metrics.json", "metrics.md", "metrics.csv", "training_log.csv")
+    for name in (*names, "training_curve.png", "step_response.png", "figure2.png", "attitude.gif"):
         assert (out / name).is_file(), name
+    # config.json is the library's default tree with the flags' fields changed, and so is every checkpoint's.
     config = json.loads((out / "config.json").read_text())
-    assert config["algo"] == algo and config["hyperparameters"]["num_envs"] == 32
+    assert config == RunConfig.default(algo).replace(trainer={"num_envs": 32, "num_evals": 2, **trainer}).to_dict()
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["paper_test"]) == {
         "linear-deterministic",
@@ -82,6 +84,7 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
         "nonlinear-deterministic",
         "nonlinear-stochastic",
     }
+    assert checkpoint.load(metrics["checkpoints"][0]).config.to_dict() == config
     policy = checkpoint.load_policy(metrics["checkpoints"][0])
     trajectory, _ = jax.jit(lambda k: rollout(make_paper_eval(), policy, k))(jax.random.PRNGKey(0))
     rewards = np.asarray(trajectory.reward)
@@ -91,8 +94,8 @@ def _check_run_folder(out: pathlib.Path, algo: str) -> None:
     # One log row per progress report, the validation battery's size and CI in every row.
     with open(out / "training_log.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == len(metrics["progress"][0]) == config["hyperparameters"]["num_evals"]
-    assert all(int(r["eval_episodes"]) == config["hyperparameters"]["num_eval_envs"] for r in rows)
+    assert len(rows) == len(metrics["progress"][0]) == config["trainer"]["num_evals"]
+    assert all(int(r["eval_episodes"]) == config["trainer"]["num_eval_envs"] for r in rows)
     assert all(math.isfinite(float(r["eval_ci95"])) for r in rows)
     assert any(k.startswith("training/") for k in rows[0]) or any(k.startswith("training/") for k in rows[-1])
     events = list((out / "tensorboard").rglob("events.out.tfevents.*"))
@@ -117,26 +120,43 @@ def _scalar_tags(path: pathlib.Path) -> set[str]:
     return tags
 
 
+BUDGETS = {
+    "ppo": {"num_timesteps": 20000, "batch_size": 32, "num_minibatches": 4},
+    "sac": {"num_timesteps": 4000, "min_replay_size": 256, "grad_updates_per_step": 1},
+    "apg": {"num_timesteps": 4000, "horizon_length": 8},
+}
+
+
+def _flags(fields: dict) -> list[str]:
+    return [text for name, value in fields.items() for text in ("--" + name.replace("_", "-"), str(value))]
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_the_cli_with_no_flags_runs_the_library_default_config(algo):
+    parsed = flags.build_parser(algo).parse_args([])
+    assert flags.run_config(algo, parsed) == RunConfig.default(algo)
+    assert RunConfig.from_dict(RunConfig.default(algo).to_dict()) == RunConfig.default(algo)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "algo, budget",
-    [
-        ("ppo", ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4"]),
-        ("sac", ["--num-timesteps", "4000", "--min-replay-size", "256", "--grad-updates-per-step", "1"]),
-        ("apg", ["--num-timesteps", "4000", "--horizon-length", "8"]),
-    ],
-)
-def test_cli_end_to_end_tiny_budget(tmp_path, algo, budget):
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_cli_end_to_end_tiny_budget(tmp_path, algo):
     out = tmp_path / algo
-    assert brax_agents.main(algo, TINY + budget + ["--out", str(out)]) == 0
-    _check_run_folder(out, algo)
+    assert trainers.main(algo, TINY + _flags(BUDGETS[algo]) + ["--out", str(out)]) == 0
+    _check_run_folder(out, algo, BUDGETS[algo])
+    if algo == "ppo":  # the library, given the run's config.json, trains the very same policy
+        config = RunConfig.from_dict(json.loads((out / "config.json").read_text()))
+        final = checkpoint.load(json.loads((out / "metrics.json").read_text())["checkpoints"][0]).params
+        library = ppo.train(config).params[0]
+        for a, b in zip(jax.tree.leaves(final), jax.tree.leaves(library), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 @pytest.mark.slow
 def test_resume_from_checkpoint_and_seeds(tmp_path):
     first = tmp_path / "first"
     budget = TINY + ["--num-timesteps", "20000", "--batch-size", "32", "--num-minibatches", "4"]
-    assert brax_agents.main("ppo", budget + ["--out", str(first), "--seeds", "2"]) == 0
+    assert trainers.main("ppo", budget + ["--out", str(first), "--seeds", "2"]) == 0
     metrics = json.loads((first / "metrics.json").read_text())
     assert len(metrics["checkpoints"]) == 2
     summary = metrics["paper_test"]["linear-deterministic"]["summary"]["total_reward"]
@@ -147,13 +167,13 @@ def test_resume_from_checkpoint_and_seeds(tmp_path):
     half = stats.t.ppf(0.975, 1) * np.std(values, ddof=1) / np.sqrt(2)
     assert summary["ci95"] == pytest.approx(half, rel=1e-6)
     second = tmp_path / "second"
-    assert brax_agents.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
-    assert json.loads((second / "config.json").read_text())["resume"] == metrics["checkpoints"][0]
+    assert trainers.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
+    assert json.loads((second / "run.json").read_text())["resume"] == metrics["checkpoints"][0]
 
 
 def test_help_lists_hyperparameters_and_env_settings(capsys):
     with pytest.raises(SystemExit):
-        brax_agents.main("ppo", ["--help"])
+        trainers.main("ppo", ["--help"])
     text = capsys.readouterr().out
     for flag in (
         "--num-timesteps",
@@ -168,22 +188,22 @@ def test_help_lists_hyperparameters_and_env_settings(capsys):
 
 
 def test_bad_settings_are_rejected(capsys):
-    assert brax_agents.main("ppo", ["--num-envs", "30"]) == 2
+    assert trainers.main("ppo", ["--num-envs", "30"]) == 2
     assert "batch_size * num_minibatches must be a multiple of num_envs" in capsys.readouterr().err
-    assert brax_agents.main("apg", ["--resume", "somewhere"]) == 2
+    assert trainers.main("apg", ["--resume", "somewhere"]) == 2
     assert "--resume: " in capsys.readouterr().err
-    assert brax_agents.main("ppo", ["--integrator", "leapfrog"]) == 2
+    assert trainers.main("ppo", ["--integrator", "leapfrog"]) == 2
     assert "integrator" in capsys.readouterr().err
-    assert brax_agents.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2
+    assert trainers.main("ppo", ["--learning-rate-schedule", "COSINE"]) == 2
     assert "learning_rate_schedule must be one of" in capsys.readouterr().err
-    assert brax_agents.main("ppo", ["--num-timesteps", "abc"]) == 2
+    assert trainers.main("ppo", ["--num-timesteps", "abc"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--num-timesteps" in err
 
 
 def test_resume_from_a_missing_folder_writes_nothing(tmp_path, capsys):
     out = tmp_path / "run"
-    assert brax_agents.main("ppo", ["--resume", str(tmp_path / "missing"), "--out", str(out)]) == 2
+    assert trainers.main("ppo", ["--resume", str(tmp_path / "missing"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--resume" in err
     assert not out.exists()
@@ -205,8 +225,8 @@ def test_two_forced_host_devices(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert "2 device(s)" in result.stdout
     assert "Failed to import warp" not in result.stdout + result.stderr
-    config = json.loads((out / "config.json").read_text())
-    assert config["devices"] == 2 and config["compilation_cache"] == str(cache)
+    manifest = json.loads((out / "run.json").read_text())
+    assert manifest["devices"] == 2 and manifest["compilation_cache"] == str(cache)
     assert list(cache.glob("*-cache")), "the compiled training programs should be in the cache"
     again = subprocess.run(
         [sys.executable, "-m", "train", "ppo", *args[:-4], "--out", str(tmp_path / "again"), *args[-2:]],
@@ -214,4 +234,4 @@ def test_two_forced_host_devices(tmp_path):
     )  # fmt: skip
     assert again.returncode == 0, again.stderr[-3000:]
     assert "cpu_aot_loader" not in again.stderr, again.stderr[-3000:]  # a clean console on a warm cache
-    _check_run_folder(out, "ppo")
+    _check_run_folder(out, "ppo", BUDGETS["ppo"])

@@ -12,16 +12,15 @@ import jax
 import numpy as np
 
 from quadsim_jax import evaluation
-from quadsim_jax.adapters.brax import BraxQuadSimEnv
-from quadsim_jax.agents import apg, checkpoint, ppo, sac
-from quadsim_jax.env import make
+from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac
+from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.evaluation import figures
-from train import brax_flags, distributed
+from train import distributed, flags
 from train.cli import UsageError, jsonable, run_folder, run_main
 from train.run_log import RunLog, eval_summary
 
-# isort: split
-from brax.training import networks as brax_networks
+TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
 
 
 class Progress:
@@ -64,31 +63,21 @@ class Progress:
         )
 
 
-def factory_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
-    """The network factory's keyword arguments, the activation as brax's function."""
-    kwargs = brax_flags.network_kwargs(algo, hyper)
-    return {**kwargs, "activation": brax_networks.ACTIVATION[kwargs["activation"]]}
-
-
 class SeedRun(NamedTuple):
     """One seed's training: final and best-validated params, the progress history and the wall time."""
 
-    final: tuple
-    best: tuple | None  # None where no evaluation's checkpoint was kept
+    final: AgentParams
+    best: AgentParams | None  # None where no evaluation's checkpoint was kept
     best_step: int | None
     history: list[dict[str, Any]]
     wall_s: float
 
 
-def train_population(algo: str, config: dict[str, Any], env, validation, seeds: list[int], log: RunLog):
+def train_population(config: RunConfig, seeds: list[int], log: RunLog, initial: AgentParams | None = None):
     """Every seed in one program: `quadsim_jax.agents.{ppo,sac,apg}.train`."""
-    hyper = config["hyperparameters"]
-    trainer_config = brax_flags.trainer_config(algo, hyper)
-    progress = Progress(algo, seeds, trainer_config.total_steps, log, hyper["num_eval_envs"])
-    initial = checkpoint.load(config["resume"])[2] if config["resume"] is not None else None
-    trainer = {"ppo": ppo, "sac": sac, "apg": apg}[algo]
+    progress = Progress(config.algo, seeds, config.trainer.total_steps, log, config.trainer.num_eval_envs)
     start = time.perf_counter()
-    result = trainer.train(env, validation, trainer_config, factory_kwargs(algo, hyper), seeds, progress.entry, initial)
+    result = TRAINERS[config.algo].train(config, seeds, progress.entry, initial)
     wall = time.perf_counter() - start
     return [
         SeedRun(final, best, step, history, wall)
@@ -105,13 +94,7 @@ def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
     return out
 
 
-def validation_env(env_settings: dict[str, Any]) -> BraxQuadSimEnv:
-    """The validation battery's env: the training settings, random references and attitudes, termination on."""
-    settings = {**env_settings, "reference_mode": "random", "random_initial_attitude": True}
-    return BraxQuadSimEnv(make(**{**settings, "terminate_on_soft_limit": True}))
-
-
-def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[int], out: pathlib.Path):
+def train_seeds(config: RunConfig, seeds: list[int], out: pathlib.Path, initial: AgentParams | None):
     """This process's share of `seeds` trained, then every process's gathered: on process 0 the runs in seed
     order, the process of each, and the training log of them all; None on the other processes."""
     mine = distributed.share(seeds)
@@ -119,11 +102,11 @@ def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[
     if not mine:
         runs = []
     else:
-        runs = train_population(algo, config, env, validation, mine, log)
+        runs = train_population(config, mine, log, initial)
     process = distributed.process_index()
     gathered = distributed.gather([(seed, process, run) for seed, run in zip(mine, jax.device_get(runs))])
     if gathered is None:
-        print(f"  [{algo}] trained seed(s) {', '.join(map(str, mine)) or 'none'}; process 0 writes the results")
+        print(f"  [{config.algo}] trained seed(s) {', '.join(map(str, mine)) or 'none'}; process 0 writes the results")
         return None
     by_seed = {seed: (process, run) for part in gathered for seed, process, run in part}
     for seed in seeds:
@@ -134,45 +117,43 @@ def train_seeds(algo: str, config: dict[str, Any], env, validation, seeds: list[
     return [by_seed[seed][1] for seed in seeds], [by_seed[seed][0] for seed in seeds]
 
 
-def start_run_folder(out: pathlib.Path, config: dict[str, Any]) -> None:
-    """Records the process count in `config`; on process 0, creates `out` and writes its `config.json`."""
-    config["processes"] = distributed.process_count()
+def start_run_folder(out: pathlib.Path, config: RunConfig, options: flags.RunOptions) -> None:
+    """On process 0: creates `out` and writes `config.json` (the run config) and `run.json` (its options, the
+    process count and the installed versions)."""
     if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(config, indent=2))
+        (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2))
+        manifest = {**options.manifest(), "processes": distributed.process_count()}
+        (out / "run.json").write_text(json.dumps(manifest, indent=2))
 
 
 def train_and_evaluate(
-    algo: str, config: dict[str, Any], out: pathlib.Path, paper_test: bool = True
+    config: RunConfig, out: pathlib.Path, initial: AgentParams | None = None, paper_test: bool = True
 ) -> dict[str, Any] | None:
-    """Trains every seed, saves final and best checkpoints, runs the paper's test, writes the results folder.
+    """Trains every seed (from `initial` params if given), saves final and best checkpoints, runs the paper's
+    test, writes the results folder.
 
     `paper_test=False` (the study, which evaluates the checkpoints itself) skips the paper's test and its figures.
     In a multi-process run each process trains its share of the seeds; process 0 writes everything and returns
     the summary, the others write nothing and return None."""
-    hyper = config["hyperparameters"]
-    env = BraxQuadSimEnv(make(**config["env"]))
-    validation = validation_env(config["env"])
-    core = env.core.config
-    seeds = [config["seed"] + i for i in range(config["seeds"])]
-    episodes = hyper["num_eval_envs"]
+    algo, seeds, episodes = config.algo, config.run.seed_list, config.trainer.num_eval_envs
     print(
-        f"{algo.upper()} on QuadSim: {hyper['num_timesteps']:,d} env steps x {len(seeds)} seed(s), "
-        f"{config['devices']} device(s){distributed.describe(seeds)}, results in {out}",
+        f"{algo.upper()} on QuadSim: {config.trainer.num_timesteps:,d} env steps x {len(seeds)} seed(s), "
+        f"{len(driver.local_devices(config.trainer.max_devices_per_host))} device(s){distributed.describe(seeds)}, "
+        f"results in {out}",
         flush=True,
     )
     print(
         f"eval reward: mean total reward over a validation battery of {episodes} episodes "
-        f"({core.t_end - core.t_start:g} s, random references and initial attitudes; the paper's test runs after "
-        "training)",
+        f"({config.env.t_end - config.env.t_start:g} s, random references and initial attitudes; the paper's test "
+        "runs after training)",
         flush=True,
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
-    trained = train_seeds(algo, config, env, validation, seeds, out)
+    trained = train_seeds(config, seeds, out, initial)
     if trained is None:
         return None
     runs, processes = trained
-    kwargs = factory_kwargs(algo, hyper)
     folders: dict[str, list[str]] = {"final": [], "best": []}
     for seed, run in zip(seeds, runs):
         for kind, params, step in (
@@ -181,16 +162,7 @@ def train_and_evaluate(
         ):
             if params is None:
                 continue
-            folder = checkpoint.save(
-                out / "checkpoint" / f"seed{seed}" / kind,
-                int(step),
-                params,
-                algo,
-                kwargs,
-                hyper["normalize_observations"],
-                env.observation_size,
-                env.action_size,
-            )
+            folder = checkpoint.save(out / "checkpoint" / f"seed{seed}" / kind, int(step), params, config)
             folders[kind].append(str(folder))
         print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {folders['final'][-1]}")
     summary = {
@@ -204,7 +176,9 @@ def train_and_evaluate(
     write_training_curve(algo, seeds, runs, episodes, out)
     if paper_test:
         results = {
-            kind: evaluate_seeds(algo, kind, folders[kind], seeds, config, out) for kind in folders if folders[kind]
+            kind: evaluate_seeds(algo, kind, folders[kind], config.run.eval_episodes, out)
+            for kind in folders
+            if folders[kind]
         }
         summary["paper_test"] = _summaries(results["final"]["paper"])
         if "best" in results:
@@ -235,11 +209,9 @@ def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
     evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif")
 
 
-def evaluate_seeds(
-    algo: str, kind: str, folders: list[str], seeds: list[int], config: dict[str, Any], out: pathlib.Path
-):
-    """The paper's test (and the robust test if asked) for every seed's `kind` checkpoint, all seeds in one program
-    per variant; tables and printout."""
+def evaluate_seeds(algo: str, kind: str, folders: list[str], eval_episodes: int, out: pathlib.Path):
+    """The paper's test (and the robust test of `eval_episodes` episodes, if any) for every seed's `kind`
+    checkpoint, all seeds in one program per variant; tables and printout."""
     print(f"evaluating the {kind} policy of {len(folders)} seed(s) on the paper's test, 4 variants...", flush=True)
     policy_of, params = checkpoint.load_population(folders)
     population = evaluation.evaluate_population(policy_of, params)
@@ -251,8 +223,8 @@ def evaluate_seeds(
     if kind == "final":
         print(pathlib.Path(md_path).read_text())
     results = {"paper": paper, "per_seed": per_seed}
-    if config["eval_episodes"] and kind == "final":
-        robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=config["eval_episodes"])
+    if eval_episodes and kind == "final":
+        robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=eval_episodes)
         robust_per_seed = evaluation.members(robust)
         results["robust"] = {variant: _combine([r[variant] for r in robust_per_seed]) for variant in robust}
         evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")
@@ -283,22 +255,26 @@ def main(command: str, argv: list[str]) -> int:
 
 
 def _main(command: str, argv: list[str]) -> int:
-    args = brax_flags.build_parser(command).parse_args(argv)
+    args = flags.build_parser(command).parse_args(argv)
     with distributed.session(args):  # before anything starts JAX
         return _run(command, args)
 
 
 def _run(command: str, args) -> int:
-    config = brax_flags.resolve(command, args, jax.local_device_count())
-    if config["resume"] is not None:
+    config, options = flags.resolve(command, args, jax.local_device_count())
+    initial = None
+    if options.resume is not None:
         try:
-            checkpoint.resolve(config["resume"])
+            resumed = checkpoint.load(options.resume)
         except ValueError as error:
             raise UsageError(f"--resume: {error}") from None
-    out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
-    start_run_folder(out, config)
-    brax_flags.use_compilation_cache(config["compilation_cache"])
+        if resumed.algo != command:
+            raise UsageError(f"--resume must name a {command} checkpoint; {options.resume} holds a {resumed.algo} one")
+        initial = resumed.params
+    out = pathlib.Path(distributed.broadcast(str(run_folder(options.out, command))))  # process 0's folder
+    start_run_folder(out, config, options)
+    flags.use_compilation_cache(options.compilation_cache)
     start = time.perf_counter()
-    if train_and_evaluate(command, config, out) is not None:
+    if train_and_evaluate(config, out, initial) is not None:
         print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
     return 0
