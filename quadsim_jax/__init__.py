@@ -5,9 +5,9 @@ and the Gymnasium ids are registered where Gymnasium is installed.
 """
 
 from quadsim_jax.config import EnvConfig, EnvParams, make_params
-from quadsim_jax.env import EnvState, QuadSimEnv, make, make_paper_eval
+from quadsim_jax.env import EnvState, QuadSimEnv, make
 from quadsim_jax.rollout import Policy, Trajectory, batched_returns, batched_rollout, rollout, stateless
-from quadsim_jax.variants import VARIANTS, Variant, register_gymnasium
+from quadsim_jax.variants import VARIANTS, Variant, make_paper_eval, register_gymnasium
 
 try:
     register_gymnasium()

@@ -310,9 +310,8 @@ def _check_action(action: jax.Array) -> jax.Array:
     action = jnp.asarray(action)
     if action.shape != (ACTION_SIZE,):
         raise ValueError(
-            f"action must have shape ({ACTION_SIZE},), one env's command in [-1, 1]^{ACTION_SIZE}; got an action "
-            f"of shape {action.shape}. A batch of envs steps through jax.vmap (e.g. jax.vmap(env.step) over "
-            f"states and actions with a leading batch axis); nothing is broadcast."
+            f"action must have shape ({ACTION_SIZE},), one env's command in [-1, 1]^{ACTION_SIZE}; got an action of "
+            f"shape {action.shape}. A batch steps through jax.vmap(env.step) over a leading axis; nothing is broadcast."
         )
     if not (jnp.issubdtype(action.dtype, jnp.floating) or jnp.issubdtype(action.dtype, jnp.integer)):
         raise TypeError(f"action must hold real numbers (a float or int dtype); got dtype {action.dtype}")
@@ -391,13 +390,3 @@ def make(**kwargs: Any) -> QuadSimEnv:
         initial_state=wrap_state_angles(params.initial_state), reference=wrap_state_angles(params.reference)
     )
     return QuadSimEnv(config=config, params=params)
-
-
-PAPER_INITIAL_STATE = (np.pi / 4, 0.0, 0.0, 0.0, 0.0, 0.0)
-PAPER_REFERENCE = (1.0, 0.0, 1.0, 0.0, 1.0, 0.0)
-
-
-def make_paper_eval(nonlinear: bool = False, stochastic: bool = False, **kwargs: Any) -> QuadSimEnv:
-    """The paper's step test (Table 3, Figure 2): x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s."""
-    kwargs = {"initial_state": PAPER_INITIAL_STATE, "reference": PAPER_REFERENCE, **kwargs}
-    return make(nonlinear=nonlinear, stochastic=stochastic, **kwargs)

@@ -1,9 +1,13 @@
-"""The paper's four variants, in one table: name, display title, Gymnasium id and env settings."""
+"""The paper's four variants, in one table (name, display title, Gymnasium id and env settings), and its step test."""
 
 from __future__ import annotations
 
 import dataclasses
 from typing import Any
+
+import numpy as np
+
+from quadsim_jax.env import QuadSimEnv, make
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,3 +60,13 @@ def register_gymnasium() -> None:
                 vector_entry_point="quadsim_jax.adapters.gymnasium:QuadSimVectorEnv",
                 kwargs=variant.settings,
             )
+
+
+PAPER_INITIAL_STATE = (np.pi / 4, 0.0, 0.0, 0.0, 0.0, 0.0)
+PAPER_REFERENCE = (1.0, 0.0, 1.0, 0.0, 1.0, 0.0)
+
+
+def make_paper_eval(nonlinear: bool = False, stochastic: bool = False, **kwargs: Any) -> QuadSimEnv:
+    """The paper's step test (Table 3, Figure 2): x0 = [pi/4, 0...], reference [1, 0, 1, 0, 1, 0], 5 s."""
+    kwargs = {"initial_state": PAPER_INITIAL_STATE, "reference": PAPER_REFERENCE, **kwargs}
+    return make(nonlinear=nonlinear, stochastic=stochastic, **kwargs)

@@ -32,9 +32,12 @@ def test_every_other_python_snippet_runs_as_written():
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     others = [textwrap.dedent(block) for block in blocks if "quadsim_jax.make(" not in block]
     assert others
+    ran_workers = False
     for block in others:
-        namespace: dict = {}
+        namespace: dict = {"__name__": "__main__"}  # as a script run with python, which the snippets are
         exec(compile(block, str(README), "exec"), namespace)
         if "venv" in namespace:  # the SB3 worker-process example
             assert namespace["venv"].num_envs == 4 and namespace["venv"].reset().shape == (4, 6)
             namespace["venv"].close()
+            ran_workers = True
+    assert ran_workers

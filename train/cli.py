@@ -53,9 +53,12 @@ def run_main(main, argv: list[str]) -> int:
 
 # XLA:CPU's AOT loader compares the features a cached executable was compiled with against the host's, and the
 # compile side lists LLVM's x86 tuning preferences (+prefer-no-gather, +prefer-no-scatter), which no host reports:
-# every load from the compilation cache logs a false mismatch (openxla/xla#44565). Only those lines are dropped.
+# every load from the compilation cache logs a false mismatch (openxla/xla#44565). PjRt logs on the same loads that
+# it assumes the cached executable's version compatible (jax's cache keys already hold the jax and XLA versions).
+# Only those lines are dropped.
 SPURIOUS_XLA_LOG = re.compile(
     rb"cpu_aot_loader\.cc:\d+\] Loading XLA:CPU AOT result\. Target machine feature \+prefer-no-(gather|scatter) "
+    rb"|pjrt_executable\.cc:\d+\] Assume version compatibility\. PjRt-IFRT does not track XLA executable versions\."
 )
 
 

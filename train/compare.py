@@ -17,7 +17,7 @@ import jax
 from quadsim_jax import evaluation
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.controllers import CONTROLLERS
-from quadsim_jax.metrics import METRICS
+from quadsim_jax.evaluation.metrics import METRICS
 from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
 
 
@@ -37,7 +37,7 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="[NAME=]PATH",
-        help="a trained agent loaded with quadsim_jax.checkpoint.load_policy (repeatable)",
+        help="a trained agent loaded with quadsim_jax.agents.checkpoint.load_policy (repeatable)",
     )
     parser.add_argument(
         "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"

@@ -24,7 +24,7 @@ import numpy as np
 from quadsim_jax import evaluation
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
-from quadsim_jax.metrics import METRICS
+from quadsim_jax.evaluation.metrics import METRICS
 from quadsim_jax.rollout import Policy
 from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
 from train.run_log import RunLog, eval_summary

@@ -35,7 +35,7 @@ from quadsim_jax.agents import checkpoint, driver
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
-from quadsim_jax.metrics import METRICS, SIGNAL_METRICS
+from quadsim_jax.evaluation.metrics import METRICS, SIGNAL_METRICS
 from train import distributed, flags, study_report, trainers
 from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
 

@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadsim_jax.evaluation import figures, statistics
-from quadsim_jax.metrics import METRICS, UNITS
+from quadsim_jax.evaluation.metrics import METRICS, UNITS
 
 # The paper's Table 3 (its agents trained 2 M steps with SB3 defaults; one run each).
 PAPER_TABLE3 = {

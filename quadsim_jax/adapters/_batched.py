@@ -15,9 +15,8 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -25,10 +24,6 @@ from gymnasium import spaces
 
 from quadsim_jax import dynamics
 from quadsim_jax.config import PARAM_DEFAULTS, RATE_INDEX, EnvParams, make_params
-
-if TYPE_CHECKING:  # rendering imports matplotlib: only for adapters that render
-    from quadsim_jax.render import AttitudeRenderer
-
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
 NOISE_SIGMAS = 10.0  # Gaussian noise is bounded at this many standard deviations in the observation bounds
@@ -307,55 +302,6 @@ def check_num_envs(num_envs: Any) -> None:
     """Raises ValueError unless `num_envs` is a positive whole number."""
     if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise ValueError(f"num_envs must be a positive whole number; got {num_envs!r}")
-
-
-RENDER_MODES = ("rgb_array", "human")
-
-
-def check_render_mode(render_mode: str | None) -> None:
-    """Raises ValueError unless `render_mode` is None or one of `RENDER_MODES`; RuntimeError for "human"
-    where no display exists."""
-    if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ValueError(f"render_mode must be None or one of {RENDER_MODES}; got {render_mode!r}")
-    if render_mode == "human":
-        from quadsim_jax import render
-
-        render.require_display()
-
-
-def render_outputs(
-    render_mode: str | None, renderer: AttitudeRenderer | None, out: dict[str, np.ndarray] | None, indices
-) -> list[np.ndarray] | None:
-    """`render()` of an adapter: the frames of the envs at `indices` ("rgb_array"), or None after showing them
-    tiled ("human") or, with a warning, without a render mode."""
-    if render_mode is None:
-        gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
-        return None
-    if out is None:
-        raise RuntimeError("call reset() before render()")
-    frames = render_frames(renderer, out, indices)
-    if render_mode == "human":
-        from quadsim_jax import render
-
-        render.show(render.tile(frames))
-        return None
-    return frames
-
-
-def make_renderer(render_mode: str | None) -> AttitudeRenderer | None:
-    """The renderer an adapter needs for `render_mode` (None without one)."""
-    if render_mode is None:
-        return None
-    from quadsim_jax.render import AttitudeRenderer
-
-    return AttitudeRenderer()
-
-
-def render_frames(renderer: AttitudeRenderer, out: dict[str, np.ndarray], indices) -> list[np.ndarray]:
-    """Frames of the envs at `indices` from host outputs holding `x`, `reference`, `time` and `torque`."""
-    return [
-        renderer.frame(out["x"][i], out["reference"][i], float(out["time"][i, 0]), out["torque"][i]) for i in indices
-    ]
 
 
 EPISODE_OPTIONS = ("reference", "initial_state")

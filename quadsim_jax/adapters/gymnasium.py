@@ -22,22 +22,19 @@ from gymnasium.wrappers import TimeLimit
 from quadsim_jax.adapters._batched import (
     EPISODE_OPTIONS,
     INFO_FIELDS,
-    RENDER_MODES,
     STEP_FIELDS,
     BatchedCore,
     check_num_envs,
     check_options,
-    check_render_mode,
     draw_seeds,
     ended,
     episode_env,
     make_core,
-    make_renderer,
     make_spaces,
-    render_outputs,
     seed_words,
     variant_label,
 )
+from quadsim_jax.adapters._rendering import RENDER_MODES, check_render_mode, make_renderer, render_outputs
 from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv
 
 

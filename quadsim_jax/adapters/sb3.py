@@ -26,16 +26,14 @@ from quadsim_jax.adapters._batched import (
     BatchedCore,
     check_num_envs,
     check_options,
-    check_render_mode,
     draw_seeds,
     episode_env,
     make_core,
-    make_renderer,
     make_spaces,
-    render_frames,
     seed_words,
     variant_label,
 )
+from quadsim_jax.adapters._rendering import check_render_mode, make_renderer, render_frames
 from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv
 
 _STATE_FIELDS = tuple(EnvState.__dataclass_fields__)

@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadsim_jax import variants as variants_lib
-from quadsim_jax.metrics import AXES, SETTLING_BAND
+from quadsim_jax.evaluation.metrics import AXES, SETTLING_BAND
 from quadsim_jax.rollout import Trajectory
 
 STATE_LABELS = ("phi", "phidot", "theta", "thetadot", "psi", "psidot")

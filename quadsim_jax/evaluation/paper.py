@@ -8,7 +8,7 @@
 
 Results are keyed by variant name (`quadsim_jax.variants`). A policy argument is a `Policy` or a factory
 `env -> Policy` (for controllers built from an env's model). Metrics are those of
-`quadsim_jax.metrics.episode_metrics`: per axis (phi, theta, psi), their 3-axis means, and NaN for an episode
+`quadsim_jax.evaluation.metrics.episode_metrics`: per axis (phi, theta, psi), their 3-axis means, and NaN for an episode
 that terminated (diverged); computation time is the wall time of one compiled episode rollout (compilation
 excluded), the median over `timing_repeats` calls.
 """
@@ -24,11 +24,12 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from quadsim_jax import metrics as metrics_lib
 from quadsim_jax import variants as variants_lib
-from quadsim_jax.env import QuadSimEnv, make_paper_eval
+from quadsim_jax.env import QuadSimEnv
+from quadsim_jax.evaluation import metrics as metrics_lib
 from quadsim_jax.evaluation.tables import summarize
 from quadsim_jax.rollout import Policy, Trajectory, rollout
+from quadsim_jax.variants import make_paper_eval
 
 ALL_VARIANTS = variants_lib.NAMES
 

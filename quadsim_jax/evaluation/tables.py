@@ -8,8 +8,8 @@ import os
 
 import numpy as np
 
-from quadsim_jax import metrics as metrics_lib
 from quadsim_jax import variants as variants_lib
+from quadsim_jax.evaluation import metrics as metrics_lib
 from quadsim_jax.evaluation import statistics
 
 FLAGS = ("rose", "settled", "terminated")

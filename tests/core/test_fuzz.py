@@ -18,11 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import quadsim_jax
-
-try:
-    from quadsim_jax.adapters._batched import observation_bound
-except ImportError:  # the module's earlier home
-    from quadsim_jax.gym_env import observation_bound
+from quadsim_jax.adapters._batched import observation_bound
 
 # A bounded, reproducible run by default; QUADSIM_FUZZ_EXAMPLES=N runs a longer, randomised campaign.
 _CAMPAIGN = int(os.environ.get("QUADSIM_FUZZ_EXAMPLES", "0"))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax import evaluation, stateless
-from quadsim_jax.env import PAPER_INITIAL_STATE, PAPER_REFERENCE
+from quadsim_jax.variants import PAPER_INITIAL_STATE, PAPER_REFERENCE
 from train import compare
 
 

@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from quadsim_jax import evaluation, metrics, stateless
+from quadsim_jax import evaluation, stateless
+from quadsim_jax.evaluation import metrics
 from tests.evaluation.synthetic import DT, TAUS, synthetic
 
 

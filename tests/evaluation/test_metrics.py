@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from quadsim_jax import metrics
+from quadsim_jax.evaluation import metrics
 
 DT = 0.02  # the env's control period at 50 Hz
 T = np.arange(251) * DT  # 5 s

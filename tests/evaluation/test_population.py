@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax import evaluation, stateless
-from quadsim_jax.env import PAPER_INITIAL_STATE, PAPER_REFERENCE
+from quadsim_jax.variants import PAPER_INITIAL_STATE, PAPER_REFERENCE
 
 SHORT = {"t_end": 0.5}
 PD = jnp.array([[0.8, 0.1, 0, 0, 0, 0], [0, 0, 0.8, 0.1, 0, 0], [0, 0, 0, 0, 0.8, 0.1]])

@@ -9,7 +9,8 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
-from quadsim_jax import evaluation, metrics
+from quadsim_jax import evaluation
+from quadsim_jax.evaluation import metrics
 from tests.evaluation.synthetic import DT, synthetic
 
 

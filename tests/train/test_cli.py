@@ -1,4 +1,4 @@
-"""The CLI's shared pieces: the stderr filter keeps real messages and drops only XLA's false AOT mismatch."""
+"""The CLI's shared pieces: the stderr filter keeps real messages and drops only XLA's false cache alarms."""
 
 import subprocess
 import sys
@@ -7,19 +7,24 @@ SPURIOUS = (
     "E1215 22:45:54.386257   21827 cpu_aot_loader.cc:220] Loading XLA:CPU AOT result. Target machine feature "
     "+prefer-no-gather is not  supported on the host machine. Machine type used for XLA:CPU compilation doesn't match"
 )
+PJRT = (
+    "W1217 09:12:03.123456   4242 pjrt_executable.cc:642] Assume version compatibility. PjRt-IFRT does not track "
+    "XLA executable versions."
+)
 REAL = (
     "E1215 22:45:54.386257   21827 cpu_aot_loader.cc:220] Loading XLA:CPU AOT result. Target machine feature "
     "+avx512f is not  supported on the host machine."
 )
 
 
-def test_the_filter_drops_only_the_tuning_feature_mismatch_at_the_file_descriptor():
+def test_the_filter_drops_only_the_false_cache_alarms_at_the_file_descriptor():
     script = (
         "import os, sys\n"
         "from train.cli import dropping_stderr_lines\n"
         "with dropping_stderr_lines():\n"
         f"    os.write(2, {SPURIOUS!r}.encode() + b'\\n')\n"
         f"    os.write(2, {REAL!r}.encode() + b'\\n')\n"
+        f"    os.write(2, {PJRT!r}.encode() + b'\\n')\n"
         "    print('python warning', file=sys.stderr)\n"
         "print('after', file=sys.stderr)\n"
     )
