@@ -24,6 +24,10 @@ class UsageError(ValueError):
     """A user mistake: reported as one line on stderr, exit status 2, nothing written."""
 
 
+class TrainingDiverged(RuntimeError):
+    """A training whose params turned non-finite: reported as one line on stderr, exit status 1."""
+
+
 class Parser(argparse.ArgumentParser):
     """An `ArgumentParser` whose errors are `UsageError`s: one line naming the problem, no usage dump."""
 
@@ -43,12 +47,16 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def run_main(main, argv: list[str]) -> int:
-    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2."""
+    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `TrainingDiverged` one
+    line and exit status 1."""
     try:
         return int(main(argv) or 0)
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except TrainingDiverged as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
 
 
 # XLA:CPU's AOT loader compares the features a cached executable was compiled with against the host's, and the

@@ -17,7 +17,7 @@ from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.evaluation import figures
 from train import distributed, flags
-from train.cli import UsageError, jsonable, run_folder, run_main
+from train.cli import TrainingDiverged, UsageError, jsonable, run_folder, run_main
 from train.run_log import RunLog, eval_summary
 
 TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
@@ -71,6 +71,7 @@ class SeedRun(NamedTuple):
     best_step: int | None
     history: list[dict[str, Any]]
     wall_s: float
+    diverged: int | None = None  # env steps by which the params turned non-finite (None: they stayed finite)
 
 
 def train_population(config: RunConfig, seeds: list[int], log: RunLog, initial: AgentParams | None = None):
@@ -80,9 +81,9 @@ def train_population(config: RunConfig, seeds: list[int], log: RunLog, initial: 
     result = TRAINERS[config.algo].train(config, seeds, progress.entry, initial)
     wall = time.perf_counter() - start
     return [
-        SeedRun(final, best, step, history, wall)
-        for final, best, step, history in zip(
-            result.params, result.best_params, result.best_steps, progress.seed_histories
+        SeedRun(final, best, step, history, wall, diverged)
+        for final, best, step, history, diverged in zip(
+            result.params, result.best_params, result.best_steps, progress.seed_histories, result.diverged
         )
     ]
 
@@ -157,14 +158,25 @@ def train_and_evaluate(
     folders: dict[str, list[str]] = {"final": [], "best": []}
     for seed, run in zip(seeds, runs):
         for kind, params, step in (
-            ("final", run.final, run.history[-1]["env_steps"]),
+            ("final", None if run.diverged is not None else run.final, run.history[-1]["env_steps"]),
             ("best", run.best, run.best_step),
         ):
             if params is None:
                 continue
             folder = checkpoint.save(out / "checkpoint" / f"seed{seed}" / kind, int(step), params, config)
             folders[kind].append(str(folder))
-        print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {folders['final'][-1]}")
+        if run.diverged is None:
+            saved = folders["final"][-1]
+            print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {saved}")
+    write_training_curve(algo, seeds, runs, episodes, out)
+    diverged = {seed: run.diverged for seed, run in zip(seeds, runs) if run.diverged is not None}
+    if diverged:
+        raise TrainingDiverged(
+            "training diverged: the params of "
+            + ", ".join(f"seed {seed} turned non-finite by env step {step:,d}" for seed, step in diverged.items())
+            + " (try a lower --learning-rate or a gradient clip); the run stopped there, no results are reported, "
+            f"and each seed's best finite checkpoint is in {out / 'checkpoint'}"
+        )
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
         "train_process": processes,
@@ -173,7 +185,6 @@ def train_and_evaluate(
         "best_steps": [run.best_step for run in runs],
         "progress": [run.history for run in runs],
     }
-    write_training_curve(algo, seeds, runs, episodes, out)
     if paper_test:
         results = {
             kind: evaluate_seeds(algo, kind, folders[kind], config.run.eval_episodes, out)

@@ -1,1 +1,1 @@
-"""Learned agents: brax network factories, checkpoints, and the PPO trainer for one or many seeds."""
+"""Learned agents: the run configuration, brax network factories, checkpoints, and the PPO, SAC and APG trainers."""

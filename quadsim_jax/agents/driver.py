@@ -67,6 +67,7 @@ class TrainResult(NamedTuple):
     best_params: list[AgentParams]  # the params of each seed's best mean evaluation reward
     best_steps: list[int]  # env steps at which each seed's best params were evaluated
     history: list[dict[str, Any]]  # one entry per evaluation: env_steps, wall_s, eval_rewards (seeds, episodes), ...
+    diverged: list[int | None] | None = None  # per seed, the env steps by which its params turned non-finite
 
 
 def local_devices(max_devices_per_host: int = 0) -> list[jax.Device]:
@@ -188,7 +189,9 @@ def train(
 ) -> TrainResult:
     """Trains every seed at once over `devices`; `progress(entry)` after each evaluation.
 
-    `initial_params` (a checkpoint's params) starts every seed from those networks (resume, `trainer.init`). Only
+    `initial_params` (a checkpoint's params) starts every seed from those networks (resume, `trainer.init`). A seed
+    whose params turn non-finite (a NaN or infinite loss) ends the run after that epoch, with `diverged` saying by
+    when, and is never kept as a best checkpoint. Only
     this process's devices take part: in a `jax.distributed` run each process trains seeds of its own with no
     collective across processes (`python -m train` gathers them, `train.distributed`).
     """
@@ -221,6 +224,12 @@ def train(
     def checkpoint_params(states):
         return jax.vmap(trainer.params)(jax.tree.map(lambda x: x[0], states))
 
+    @jax.jit
+    def finite(states) -> jax.Array:
+        """(seeds,) whether every float in a seed's params is finite."""
+        leaves = [x for x in jax.tree.leaves(checkpoint_params(states)) if jnp.issubdtype(x.dtype, jnp.floating)]
+        return jnp.all(jnp.stack([jnp.isfinite(x.reshape(x.shape[0], -1)).all(axis=1) for x in leaves]), axis=0)
+
     start = time.perf_counter()
     history: list[dict[str, Any]] = []
 
@@ -244,9 +253,11 @@ def train(
     best_params: list[AgentParams | None] = [None] * len(seeds)
     best_steps = [0] * len(seeds)
 
+    diverged: list[int | None] = [None] * len(seeds)
+
     def keep_best(steps: int, rewards: jax.Array) -> None:
         means = jax.device_get(rewards).mean(axis=-1)
-        improved = [i for i, m in enumerate(means) if m > best_reward[i]]
+        improved = [i for i, m in enumerate(means) if m > best_reward[i] and diverged[i] is None]
         if improved:
             current = learned(states)
             for i in improved:
@@ -263,5 +274,10 @@ def train(
         sps = steps_per_epoch * len(seeds) / (time.perf_counter() - tic)
         steps = schedule.initial_steps + (epoch_index + 1) * steps_per_epoch
         report(steps, rewards, metrics, sps)
+        for i in (i for i, ok in enumerate(jax.device_get(finite(states))) if not ok and diverged[i] is None):
+            diverged[i] = steps
         keep_best(steps, rewards)
-    return TrainResult(params=learned(states), best_params=best_params, best_steps=best_steps, history=history)
+        if any(step is not None for step in diverged):  # a non-finite seed ends the run: nothing more to learn
+            break
+    params = learned(states)
+    return TrainResult(params, best_params, best_steps, history, diverged)

@@ -10,6 +10,7 @@ import math
 from typing import Any, ClassVar
 
 LR_SCHEDULES = ("NONE", "ADAPTIVE_KL")
+MAX_SCALE = 1e6  # the largest learning rate or reward scaling accepted
 
 
 def setting(default: Any, help: str, **metadata: Any) -> Any:
@@ -59,6 +60,10 @@ class TrainerConfig:
 
     def validate(self, devices: int) -> None:
         """Raises ValueError if the settings cannot run on `devices` devices."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"{field.name} must be finite; got {value}")
         for name in self._at_least_one():
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1; got {getattr(self, name)}")
@@ -68,6 +73,9 @@ class TrainerConfig:
         for name in self._fractions():
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1]; got {getattr(self, name)}")
+        for name in ("reward_scaling", "learning_rate"):  # beyond these, float32 training overflows at once
+            if getattr(self, name, 0.0) > MAX_SCALE:
+                raise ValueError(f"{name} must be at most {MAX_SCALE:g}; got {getattr(self, name)}")
         check_choices(self)
         if self.max_devices_per_host < 0:
             raise ValueError(f"max_devices_per_host must be >= 0 (0: all devices); got {self.max_devices_per_host}")
@@ -138,6 +146,8 @@ class PPOConfig(TrainerConfig):
         super().validate(devices)
         if self.max_grad_norm < 0:
             raise ValueError(f"max_grad_norm must be >= 0 (0: off); got {self.max_grad_norm}")
+        if self.entropy_cost < 0:
+            raise ValueError(f"entropy_cost must be >= 0; got {self.entropy_cost}")
         if self.batch_size % devices:
             raise ValueError(f"batch_size must be a multiple of the {devices} devices; got {self.batch_size}")
         if (self.batch_size * self.num_minibatches) % self.num_envs:
@@ -150,7 +160,10 @@ class PPOConfig(TrainerConfig):
         return (*super()._at_least_one(), "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch")
 
     def _positive(self) -> tuple[str, ...]:
-        return (*super()._positive(), "desired_kl")
+        return (*super()._positive(), "desired_kl", "clipping_epsilon", "reward_scaling")
+
+    def _fractions(self) -> tuple[str, ...]:
+        return "discounting", "gae_lambda"
 
     @property
     def steps_per_update(self) -> int:

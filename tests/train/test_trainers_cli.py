@@ -235,3 +235,33 @@ def test_two_forced_host_devices(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert "cpu_aot_loader" not in again.stderr, again.stderr[-3000:]  # a clean console on a warm cache
     _check_run_folder(out, "ppo", BUDGETS["ppo"])
+
+
+@pytest.mark.slow
+def test_a_run_whose_params_turn_non_finite_stops_with_an_error_and_reports_no_results(tmp_path, capsys):
+    out = tmp_path / "nan"
+    flags_ = TINY + _flags({**BUDGETS["ppo"], "num_evals": 3, "learning_rate": 1e6, "max_grad_norm": 0})
+    assert trainers.main("ppo", flags_ + ["--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "training diverged: the params of seed 0 turned non-finite" in err
+    assert not (out / "metrics.json").exists()  # no figures of a non-finite policy; a study retrains it
+    assert not (out / "checkpoint" / "seed0" / "final").exists()
+    best = checkpoint.load(out / "checkpoint" / "seed0" / "best")  # the best finite one is kept
+    assert all(
+        np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(best.params) if np.issubdtype(leaf.dtype, np.floating)
+    )
+
+
+@pytest.mark.parametrize(
+    "flag, value, says",
+    [
+        ("--discounting", "2", "discounting must be in (0, 1]"),
+        ("--reward-scaling", "1e38", "reward_scaling must be at most"),
+        ("--learning-rate", "inf", "learning_rate must be finite"),
+        ("--gae-lambda", "0", "gae_lambda must be in (0, 1]"),
+    ],
+)
+def test_hyperparameters_out_of_range_exit_2_naming_the_field(capsys, flag, value, says):
+    assert trainers.main("ppo", [flag, value]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err
