@@ -157,7 +157,7 @@ def entry_points(make_trainer: Callable[[RunConfig, int], Trainer]) -> tuple[Cal
     def config_of(config: RunConfig | None) -> RunConfig:
         config = RunConfig.default(algo) if config is None else config
         if config.algo != algo:
-            raise ValueError(f"config must be a {algo} RunConfig; got a {config.algo} one")
+            raise ValueError(f"config must be a RunConfig of {algo}; got one of {config.algo}")
         return config
 
     def make_train_(config: RunConfig | None = None) -> Callable:

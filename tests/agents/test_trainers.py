@@ -111,3 +111,19 @@ def test_init_compiled_at_o1_starts_from_the_same_state_to_the_bit(algo):
     full = lowered.compile()(jax.random.PRNGKey(3))
     for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(full), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_make_train_is_one_jitted_train_of_a_key_vmapped_over_seeds_as_the_driver_trains():
+    _, config = TRAINERS["apg"]
+    keys = jnp.stack([jax.random.PRNGKey(3), jax.random.PRNGKey(4)])
+    states, metrics = jax.jit(jax.vmap(apg.make_train(config)))(keys)
+    updates = config.trainer.num_epochs * config.trainer.updates_per_eval
+    assert jax.tree.leaves(metrics)[0].shape[:2] == (2, updates)  # a metric per seed and update
+    params = jax.vmap(apg.make_trainer(config).params)(states)
+    by_driver = _train(apg.make_trainer(config), config, [3, 4]).params
+    for i in range(2):  # the same updates as the driver's epochs, up to float32 drift far below the seeds' distance
+        row = jax.tree.map(lambda x, i=i: x[i], params)
+        assert _distance(row, by_driver[i]) < 0.02 * _distance(by_driver[0], by_driver[1])
+    with pytest.raises(ValueError, match="config must be a RunConfig of apg; got one of ppo"):
+        apg.make_train(RunConfig.default("ppo"))
