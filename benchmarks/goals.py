@@ -80,6 +80,11 @@ def _in_fresh_process(args: list[str], env: dict[str, str] | None = None) -> Any
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _met(name: str, value: float) -> bool:
+    """Whether `value` meets goal `name` (the stochastic slowdown from below, the rest from above)."""
+    return value <= GOALS[name] if name.startswith("stochastic") else value >= GOALS[name]
+
+
 def run(quick: bool = False, log=print) -> dict[str, Any]:
     """Every goal's measurement, the ratios and whether each goal is met."""
     from benchmarks import paper_baseline, throughput
@@ -120,12 +125,16 @@ def run(quick: bool = False, log=print) -> dict[str, Any]:
         name: {
             "measured": value,
             "goal": GOALS[name],
-            "met": value <= GOALS[name] if name.startswith("stochastic") else value >= GOALS[name],
+            # a quick run measures tiny batches, which say nothing of the goals: it is not judged
+            "met": None if quick else _met(name, value),
         }
         for name, value in measured.items()
     }
     for name, goal in results["goals"].items():
-        log(f"{name}: {goal['measured']:.4g} (goal {goal['goal']:.4g}) {'met' if goal['met'] else 'NOT met'}")
+        verdict = "met" if goal["met"] else "NOT met"
+        if quick:
+            verdict = f"not judged: a quick run measures {plain_batch} envs and API batches {batches}"
+        log(f"{name}: {goal['measured']:.4g} (goal {goal['goal']:.4g}) {verdict}")
     results["machine"]["load_average_end"] = os.getloadavg()
     return results
 

@@ -22,9 +22,11 @@ def eval_summary(rewards: Any) -> tuple[float, float, int]:
 
 class RunLog:
     """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files
-    (with `out=None`, a process that writes no outputs, it only keeps the rows)."""
+    (with `out=None`, a process that writes no outputs, it only keeps the rows); `agent` fills the csv's agent
+    column of a run folder that trains one."""
 
-    def __init__(self, out: pathlib.Path | None):
+    def __init__(self, out: pathlib.Path | None, agent: str = ""):
+        self.agent = agent
         self.rows: list[dict[str, Any]] = []
         self._writers: dict[tuple[str, int], Any] = {}
         self.path = None if out is None else out / "training_log.csv"
@@ -39,7 +41,7 @@ class RunLog:
         `agent` names the agent where one run folder trains several."""
         mean, half, n = entry["eval_mean"], entry["eval_ci95"], entry["eval_episodes"]
         row = {
-            "agent": agent,
+            "agent": agent or self.agent,
             "seed": seed,
             "env_steps": int(entry["env_steps"]),
             "wall_s": float(entry["wall_s"]),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import time
@@ -219,6 +220,10 @@ def _main(command: str, argv: list[str] | None) -> int:
         for variant, result in results[name].items():
             cells = ", ".join(f"{m}={result.summary[m][0]:.4g}" for m in METRICS)
             print(f"{name:>5} | {variant:<24} | {cells}", flush=True)
+        if any(math.isnan(r.summary["rise_time"][0]) for r in results[name].values()):
+            short = f"; {args.timesteps:,d} steps is a smoke test (--paper-budget trains the paper's 2 M)"
+            note = short if args.timesteps < PAPER_TIMESTEPS else ""
+            print(f"{name:>5} | nan: the episode diverged (a rate left its soft limit: no rise or settling){note}")
         if args.robust:
             robust[name] = evaluation.evaluate_robust(policy, key, args.robust, variants)
     paths = list(evaluation.write_tables(results, args.out, "comparison"))

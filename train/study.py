@@ -35,7 +35,7 @@ from quadsim_jax.agents import checkpoint, driver
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
-from quadsim_jax.evaluation.metrics import METRICS, SIGNAL_METRICS
+from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
 from train import distributed, flags, study_report, trainers
 from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
 
@@ -206,11 +206,16 @@ def table3_key(metric: str) -> str:
     return f"{metric}_phi" if metric in SIGNAL_METRICS else metric
 
 
+def _summary(values, metric: str) -> dict:
+    """`statistics.summary` of a metric's values, its intervals within the metric's range."""
+    return statistics.summary(values, bounds=BOUNDS[metric])
+
+
 def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None) -> dict:
     """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
-    paper = {m: statistics.summary([p[HEADLINE][m] for p in runs["paper"]]) for m in METRICS}
+    paper = {m: _summary([p[HEADLINE][m] for p in runs["paper"]], m) for m in METRICS}
     by_variant = {
-        v: {m: statistics.summary([p[v][m] for p in runs["paper"]]) for m in METRICS} for v in evaluation.ALL_VARIANTS
+        v: {m: _summary([p[v][m] for p in runs["paper"]], m) for m in METRICS} for v in evaluation.ALL_VARIANTS
     }
     per_seed = [np.concatenate([r[v] for v in evaluation.ALL_VARIANTS]) for r in runs["robust"]]
     base = np.concatenate([baseline["robust"][0][v] for v in evaluation.ALL_VARIANTS])
@@ -225,7 +230,7 @@ def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], tra
         "table3_variant": TABLE3_VARIANT,
         "paper_test": paper,
         "paper_test_by_variant": by_variant,
-        "table3": {m: statistics.summary([p[TABLE3_VARIANT][table3_key(m)] for p in runs["paper"]]) for m in METRICS},
+        "table3": {m: _summary([p[TABLE3_VARIANT][table3_key(m)] for p in runs["paper"]], m) for m in METRICS},
         "robust": {
             "episodes": int(base.size),
             "total_reward": {"mean": mean, "ci95": [low, high]},

@@ -59,6 +59,13 @@ def _table(agents: dict[str, Any], entry: str) -> list[str]:
     return lines
 
 
+def _beating_cell(kind: str, beating: list[bool]) -> str:
+    """ "k / n seeds" for a learned agent, "yes" or "no" for a classical controller (one deterministic design)."""
+    if kind == "learned":
+        return f"{sum(beating)} / {len(beating)} seeds"
+    return "yes" if all(beating) else "no"
+
+
 def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
     """Table 3 of the study's agents (mean and 95 % CI) beside the paper's own rows, as the paper measures it
     and on all three axes, then the robust battery."""
@@ -84,8 +91,8 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         "",
         *_table(agents, "table3"),
         "",
-        "| better than the paper's PPO on rise, settling, overshoot, steady-state error and reward (seeds) | "
-        + " | ".join(f"{sum(b)} / {len(b)}" for b in beating)
+        "| better than the paper's PPO on rise, settling, overshoot, steady-state error and reward | "
+        + " | ".join(_beating_cell(agents[n]["kind"], b) for n, b in zip(names, beating))
         + " |",
         "",
         f"## All three axes: the {first['variant']} variant, metrics on phi, theta and psi averaged",

@@ -50,14 +50,15 @@ class Progress:
         if self.first is None:
             self.first = now
             print(
-                f"{tag} initial eval reward {reward:.3f} after {now:.1f} s; compiling the training step...", flush=True
+                f"{tag} initial validation reward {reward:.3f} after {now:.1f} s; compiling the training step...",
+                flush=True,
             )
             return
         steps = min(steps, self.total)
         rate = steps / max(now - self.first, 1e-9)
         left = (self.total - steps) / rate if rate > 0 else math.nan
         print(
-            f"{tag} {steps:>10,d}/{self.total:,d} steps  {sps:>8,.0f} steps/s  eval reward {reward:8.3f}  "
+            f"{tag} {steps:>10,d}/{self.total:,d} steps  {sps:>8,.0f} steps/s  validation reward {reward:8.3f}  "
             f"elapsed {now:5.1f} s  ETA {left:4.0f} s",
             flush=True,
         )
@@ -99,7 +100,7 @@ def train_seeds(config: RunConfig, seeds: list[int], out: pathlib.Path, initial:
     """This process's share of `seeds` trained, then every process's gathered: on process 0 the runs in seed
     order, the process of each, and the training log of them all; None on the other processes."""
     mine = distributed.share(seeds)
-    log = RunLog(out if distributed.is_main() else None)
+    log = RunLog(out if distributed.is_main() else None, agent=config.algo)
     if not mine:
         runs = []
     else:
@@ -138,16 +139,18 @@ def train_and_evaluate(
     In a multi-process run each process trains its share of the seeds; process 0 writes everything and returns
     the summary, the others write nothing and return None."""
     algo, seeds, episodes = config.algo, config.run.seed_list, config.trainer.num_eval_envs
+    total, asked = config.trainer.total_steps, config.trainer.num_timesteps
+    rounded = f" (num_timesteps {asked:,d} rounded to whole updates)" if total != asked else ""
     print(
-        f"{algo.upper()} on QuadSim: {config.trainer.num_timesteps:,d} env steps x {len(seeds)} seed(s), "
+        f"{algo.upper()} on QuadSim: {total:,d} env steps{rounded} x {len(seeds)} seed(s), "
         f"{len(driver.local_devices(config.trainer.max_devices_per_host))} device(s){distributed.describe(seeds)}, "
         f"results in {out}",
         flush=True,
     )
     print(
-        f"eval reward: mean total reward over a validation battery of {episodes} episodes "
-        f"({config.env.t_end - config.env.t_start:g} s, random references and initial attitudes; the paper's test "
-        "runs after training)",
+        f"validation reward: the mean total reward over a battery of {episodes} episodes "
+        f"({config.env.t_end - config.env.t_start:g} s, random references and initial attitudes), harder than the "
+        "paper's step test, which runs after training",
         flush=True,
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
@@ -232,7 +235,7 @@ def evaluate_seeds(algo: str, kind: str, folders: list[str], eval_episodes: int,
     stem = "metrics" if kind == "final" else f"metrics_{kind}"
     md_path, _ = evaluation.write_tables({label: paper}, str(out), stem=stem)
     if kind == "final":
-        print(pathlib.Path(md_path).read_text())
+        print_summary(label, paper, md_path)
     results = {"paper": paper, "per_seed": per_seed}
     if eval_episodes and kind == "final":
         robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=eval_episodes)
@@ -240,6 +243,18 @@ def evaluate_seeds(algo: str, kind: str, folders: list[str], eval_episodes: int,
         results["robust"] = {variant: _combine([r[variant] for r in robust_per_seed]) for variant in robust}
         evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")
     return results
+
+
+def print_summary(label: str, paper: dict[str, Any], md_path: str) -> None:
+    """The paper's test in a few lines: the total reward, settling and overshoot of each variant."""
+    print(f"{label} on the paper's test (mean +- 95 % CI half-width; every metric and axis: {md_path}):")
+    for variant, result in paper.items():
+        cells = []
+        for name, unit in (("total_reward", ""), ("settling_time", " s"), ("overshoot", " %")):
+            mean, half, _ = result.summary[name]
+            interval = f" +- {half:.3g}" if math.isfinite(half) else ""
+            cells.append(f"{name.replace('_', ' ')} {mean:.4g}{interval}{unit}")
+        print(f"  {variant:<24} " + ", ".join(cells), flush=True)
 
 
 def _combine(results: list) -> Any:

@@ -60,6 +60,10 @@ UNITS = {
     "steady_state_error": "rad",
     "total_reward": "",
 }
+# Where each metric's values lie: times, overshoot and error are non-negative, and every reward is at most 0.
+BOUNDS = {name: (0.0, float("inf")) for name in METRICS if name != "total_reward"} | {
+    "total_reward": (-float("inf"), 0.0)
+}
 
 
 def step_metrics(

@@ -96,14 +96,21 @@ def paired_bootstrap_ci(
     return _percentile_interval(_improvement(difference[draws], TIE, axis=-1), confidence)
 
 
-def summary(values, seed: int = 0) -> dict:
-    """`{"values", "mean", "ci95", "iqm", "iqm_ci95"}` of per-run values (t interval; IQM with a bootstrap one)."""
+def summary(values, seed: int = 0, bounds: tuple[float, float] = (-math.inf, math.inf)) -> dict:
+    """`{"values", "mean", "ci95", "iqm", "iqm_ci95"}` of per-run values (t interval; IQM with a bootstrap one).
+
+    `bounds` is where the values can lie (e.g. `(0, inf)` for a time): the intervals are clipped to it, as the mean
+    lies there too; a t interval of few runs would otherwise reach values no run can have."""
     sample = _sample(values)
     mean, low, high = mean_ci(sample)
     return {
         "values": np.asarray(values, np.float64).reshape(-1).tolist(),
         "mean": mean,
-        "ci95": [low, high],
+        "ci95": _clip([low, high], bounds),
         "iqm": iqm(sample),
-        "iqm_ci95": list(bootstrap_ci(sample, iqm, seed)),
+        "iqm_ci95": _clip(list(bootstrap_ci(sample, iqm, seed)), bounds),
     }
+
+
+def _clip(interval: list[float], bounds: tuple[float, float]) -> list[float]:
+    return [x if math.isnan(x) else min(max(x, bounds[0]), bounds[1]) for x in interval]

@@ -130,7 +130,8 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path, monkeypatch):
     argv = ["--algos", "a2c", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(out)]
     argv += ["--no-progress-bar"]
     assert main("sb3", argv + ["--timing-repeats", "1"]) == 0
-    assert not list(temp.iterdir())  # a run leaves nothing outside its folder
+    # a run leaves nothing outside its folder (but torch's own compile cache, made by the first torch in a process)
+    assert not [p for p in temp.iterdir() if not p.name.startswith("torchinductor_")]
     for name in (
         "a2c.zip",
         "comparison.md",

@@ -35,7 +35,7 @@ def test_quick_run_writes_results_and_plot(tmp_path):
         "speedup_vs_paper",
         "speedup_vs_paper_lean",
     }
-    assert all(g["measured"] > 0 and isinstance(g["met"], bool) for g in goals.values())
+    assert all(g["measured"] > 0 and g["met"] is None for g in goals.values())  # a quick run judges no goal
     assert [r["devices"] for r in results["goals"]["batched_api"]] == [results["machine"]["cpu_count"]] * 2
     one_core = results["goals"]["plain_vmap_one_core"]
     assert one_core is None or (one_core["steps_per_s"] > 0 and one_core["finite_fraction"] == 1.0)

@@ -1,10 +1,13 @@
 """The study's statistics against scipy, numpy and closed forms on known data."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
 
 from quadsim_jax.evaluation import statistics
+from quadsim_jax.evaluation.metrics import BOUNDS
 
 
 def test_mean_ci_is_scipys_t_interval():
@@ -62,3 +65,15 @@ def test_bootstrap_intervals_equal_a_loop_over_resamples():
     looped = [np.mean(scores[row] > baseline[row]) for row in draws]  # continuous data: no ties
     expected = np.quantile(looped, 0.025), np.quantile(looped, 0.975)
     assert statistics.paired_bootstrap_ci(scores, baseline, seed=5) == pytest.approx(expected, rel=1e-12)
+
+
+def test_intervals_stay_within_the_metrics_range():
+    overshoot = [0.5, 10.1]  # two seeds: the t interval (t_0.975,1 = 12.7) reaches far below zero
+    unclipped = statistics.summary(overshoot)
+    assert unclipped["ci95"][0] < -50
+    clipped = statistics.summary(overshoot, bounds=BOUNDS["overshoot"])
+    assert clipped["ci95"] == [0.0, unclipped["ci95"][1]] and clipped["mean"] == unclipped["mean"]
+    rewards = [-0.95, -0.01]  # every reward is at most 0
+    assert statistics.summary(rewards, bounds=BOUNDS["total_reward"])["ci95"][1] == 0.0
+    inside = [1.0, 1.1, 0.9, 1.05]  # an interval inside the range is the t interval itself
+    assert statistics.summary(inside, bounds=(0.0, math.inf))["ci95"] == statistics.summary(inside)["ci95"]
