@@ -12,6 +12,7 @@ import sys
 # any JAX import.
 CPU_DEVICES = {"ppo": 2, "sac": 2, "apg": 2, "study": 2}
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
+TRAINERS = ("ppo", "sac", "apg")
 
 COMMANDS = {
     "ppo": ("train.trainers", "PPO on the vectorised env (1..N seeds in one program), then the paper's test"),
@@ -42,7 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     if command in CPU_DEVICES and HOST_DEVICE_FLAG not in os.environ.get("XLA_FLAGS", ""):
         flags = f"{os.environ.get('XLA_FLAGS', '')} {HOST_DEVICE_FLAG}={CPU_DEVICES[command]}"
         os.environ["XLA_FLAGS"] = flags.strip()
-    import quadsim_jax  # noqa: F401  (its XLA flag, before JAX starts)
+    if command in TRAINERS and {"-h", "--help"} & set(rest):  # the flags alone: no trainer (nor brax) imported
+        from train import flags
+
+        flags.build_parser(command).print_help()
+        return 0
     from train.cli import dropping_stderr_lines
 
     with dropping_stderr_lines():

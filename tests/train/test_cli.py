@@ -32,3 +32,16 @@ def test_the_filter_drops_only_the_false_cache_alarms_at_the_file_descriptor():
     assert result.returncode == 0, result.stderr
     lines = result.stderr.splitlines()
     assert lines == [REAL, "python warning", "after"]
+
+
+def test_a_trainers_help_prints_its_flags_without_importing_brax():
+    script = (
+        "import sys\n"
+        "from train.__main__ import main\n"
+        "assert main(['ppo', '--help']) == 0\n"
+        "print('brax imported:', any(name.split('.')[0] == 'brax' for name in sys.modules))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "--num-timesteps" in result.stdout and "networks (RunConfig.network)" in result.stdout
+    assert "brax imported: False" in result.stdout
