@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import datetime
 import importlib.metadata
+import json
 import math
 import os
 import pathlib
@@ -123,6 +124,24 @@ def run_folder(out: str | None, command: str) -> pathlib.Path:
 def versions() -> dict[str, str]:
     """Installed versions of the packages a run depends on."""
     return {name: importlib.metadata.version(name) for name in ("jax", "brax", "flax", "optax", "quadsim-jax")}
+
+
+def write_json(path: pathlib.Path, value: Any, indent: int | None = 2) -> None:
+    """`value` as strict JSON at `path`, written whole or not at all: to a temporary name beside it, then renamed
+    (a run killed while writing leaves the old file or none, never half of one)."""
+    path = pathlib.Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(jsonable(value), indent=indent))
+    os.replace(temporary, path)
+
+
+def read_json(path: pathlib.Path) -> Any:
+    """The JSON at `path`; raises UsageError naming the file if it is not JSON (a file some other program
+    damaged: `write_json` never leaves half a file)."""
+    try:
+        return json.loads(pathlib.Path(path).read_text())
+    except (ValueError, UnicodeDecodeError) as error:
+        raise UsageError(f"{path} is not readable JSON ({error}); delete it to recompute it") from None
 
 
 def jsonable(value: Any) -> Any:

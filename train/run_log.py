@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import pathlib
 from typing import Any
 
@@ -66,10 +67,12 @@ class RunLog:
 
     def _write_csv(self) -> None:
         extra = sorted({k for row in self.rows for k in row} - set(BASE_COLUMNS))
-        with open(self.path, "w", newline="") as f:
+        temporary = self.path.with_name(f".{self.path.name}.tmp")  # renamed over the old file: never half a file
+        with open(temporary, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=[*BASE_COLUMNS, *extra], restval="")
             writer.writeheader()
             writer.writerows(self.rows)
+        os.replace(temporary, self.path)
 
     def close(self) -> None:
         """Closes the event files."""

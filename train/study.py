@@ -21,7 +21,6 @@ evaluates every agent and alone writes the study.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import shlex
 import time
@@ -37,7 +36,7 @@ from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
 from train import distributed, flags, study_report, trainers
-from train.cli import HelpFormatter, Parser, UsageError, jsonable, run_folder, run_main, split_list
+from train.cli import HelpFormatter, Parser, UsageError, read_json, run_folder, run_main, split_list, write_json
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
 TABLE3_VARIANT = "linear-deterministic"  # the paper's Table 3: this variant, its signal metrics on phi
@@ -129,11 +128,11 @@ def train_algo(config: RunConfig, args, folder: pathlib.Path) -> dict[str, Any] 
     Every process trains its share; process 0 (which alone decides whether to reuse) returns the metrics, the
     other processes None."""
     if distributed.broadcast((folder / "metrics.json").is_file()):
-        return json.loads((folder / "metrics.json").read_text()) if distributed.is_main() else None
+        return read_json(folder / "metrics.json") if distributed.is_main() else None
     devices = len(driver.local_devices(config.trainer.max_devices_per_host))
     trainers.start_run_folder(folder, config, flags.RunOptions(str(folder), None, args.compilation_cache, devices))
     summary = trainers.train_and_evaluate(config, folder, paper_test=False)
-    return None if summary is None else jsonable(summary)
+    return None if summary is None else read_json(folder / "metrics.json")
 
 
 EVALUATION_SETTINGS = ("episodes", "eval_seed")  # what the cached batteries depend on
@@ -144,19 +143,19 @@ def check_settings(args, configs: dict[str, RunConfig], out: pathlib.Path) -> No
     configs, the battery's episodes and key, on which the cached results depend); records the latter."""
     for algo, config in configs.items():
         folder = out / algo
-        if (folder / "metrics.json").is_file() and json.loads((folder / "config.json").read_text()) != config.to_dict():
+        if (folder / "metrics.json").is_file() and read_json(folder / "config.json") != config.to_dict():
             raise UsageError(
                 f"--out holds a {algo} training of another config ({folder / 'config.json'}); resume the study with "
                 "the settings it was started with, or give a new --out"
             )
     path = out / "evaluation_settings.json"
     settings = {name: getattr(args, name) for name in EVALUATION_SETTINGS}
-    if path.is_file() and json.loads(path.read_text()) != settings:
+    if path.is_file() and read_json(path) != settings:
         raise UsageError(
-            f"--out holds a study evaluated with {json.loads(path.read_text())}, not {settings}; resume it with "
+            f"--out holds a study evaluated with {read_json(path)}, not {settings}; resume it with "
             "those settings, or give a new --out"
         )
-    path.write_text(json.dumps(settings))
+    write_json(path, settings, indent=None)
 
 
 def train_seconds(metrics: dict[str, Any]) -> float:
@@ -177,7 +176,7 @@ def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
     folders, one per seed, evaluated in one program per variant), cached in `folder/<name>.json`."""
     path = folder / f"{name}.json"
     if path.is_file():
-        return json.loads(path.read_text())
+        return read_json(path)
     key = jax.random.PRNGKey(args.eval_seed)
     if isinstance(agent, list):
         policy_of, params = checkpoint.load_population(agent)
@@ -197,7 +196,7 @@ def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
         "time": np.asarray(members[0][0][HEADLINE].trajectory.time).tolist(),
     }
     folder.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(jsonable(result)))
+    write_json(path, result, indent=None)
     return result
 
 
@@ -306,7 +305,7 @@ def _run(command: str, args) -> int:
     agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})
     settings = {**vars(args), "train_configs": {algo: configs[algo].to_dict() for algo in algos}}
     study = {"settings": settings, "agents": agents}
-    (out / "study.json").write_text(json.dumps(jsonable(study), indent=2))
+    write_json(out / "study.json", study)
     study_report.write_markdown(study, out / "study.md")
     study_report.write_figure(study, {**learned, **{n: classical[n] for n in controllers}}, out / "study.png")
     clock.say(f"done; {out / 'study.md'}")

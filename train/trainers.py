@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import pathlib
 import time
@@ -17,7 +16,7 @@ from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.evaluation import figures
 from train import distributed, flags
-from train.cli import TrainingDiverged, UsageError, jsonable, run_folder, run_main
+from train.cli import TrainingDiverged, UsageError, run_folder, run_main, write_json
 from train.run_log import RunLog, eval_summary
 
 TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
@@ -124,9 +123,9 @@ def start_run_folder(out: pathlib.Path, config: RunConfig, options: flags.RunOpt
     process count and the installed versions)."""
     if distributed.is_main():
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2))
+        write_json(out / "config.json", config.to_dict())
         manifest = {**options.manifest(), "processes": distributed.process_count()}
-        (out / "run.json").write_text(json.dumps(manifest, indent=2))
+        write_json(out / "run.json", manifest)
 
 
 def train_and_evaluate(
@@ -200,7 +199,7 @@ def train_and_evaluate(
         if "robust" in results["final"]:
             summary["robust_test"] = _summaries(results["final"]["robust"])
         write_figures(algo, seeds, results["final"]["paper"], results["final"]["per_seed"], out)
-    (out / "metrics.json").write_text(json.dumps(jsonable(summary), indent=2))
+    write_json(out / "metrics.json", summary)
     return summary
 
 

@@ -45,3 +45,20 @@ def test_a_trainers_help_prints_its_flags_without_importing_brax():
     assert result.returncode == 0, result.stderr
     assert "--num-timesteps" in result.stdout and "networks (RunConfig.network)" in result.stdout
     assert "brax imported: False" in result.stdout
+
+
+def test_json_is_written_whole_and_a_damaged_file_is_named(tmp_path):
+    import json
+    import math
+
+    import pytest
+
+    from train.cli import UsageError, read_json, write_json
+
+    path = tmp_path / "metrics.json"
+    write_json(path, {"reward": math.nan, "steps": [1, 2]})
+    assert json.loads(path.read_text()) == {"reward": None, "steps": [1, 2]}  # strict JSON
+    assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]  # the temporary name is gone
+    path.write_text('{"reward": -0.9')  # half a file, as a killed writer without the rename would leave
+    with pytest.raises(UsageError, match=f"{path} is not readable JSON"):
+        read_json(path)
