@@ -65,6 +65,10 @@ class Checkpoint(NamedTuple):
     params: AgentParams
     config: RunConfig | None  # None for a checkpoint saved before run configs were stored
 
+    def policy(self, deterministic: bool = True) -> Policy:
+        """The jittable `quadsim_jax.Policy` of these params (see `load_policy`)."""
+        return make_policy(self.algo, self.networks, self.params, deterministic=deterministic)
+
 
 def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
     """The network factory for `algo` with `kwargs` bound (hidden sizes, activation, policy structure):
@@ -186,8 +190,7 @@ def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
 
     A stochastic policy (`deterministic=False`) draws its noise from the key given to `Policy.init`.
     """
-    loaded = load(path)
-    return make_policy(loaded.algo, loaded.networks, loaded.params, deterministic=deterministic)
+    return load(path).policy(deterministic)
 
 
 def make_policy(algo: str, networks: Any, params: AgentParams, deterministic: bool = True) -> Policy:

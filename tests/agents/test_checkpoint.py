@@ -62,6 +62,8 @@ def test_round_trip_gives_the_same_actions(tmp_path, algo):
     assert checkpoint.load_config(folder)["algo"] == algo
     loaded = checkpoint.load(folder)
     assert loaded.algo == algo and loaded.config == CONFIGS[algo]  # the exact tree it was trained with
+    again = jax.jit(jax.vmap(lambda o: loaded.policy().apply(None, o)[0]))(obs)
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(actions))
     assert (loaded.params.value is None) == (algo != "ppo")
     for saved, restored in zip(jax.tree.leaves(params), jax.tree.leaves(loaded.params), strict=True):
         np.testing.assert_array_equal(np.asarray(saved), np.asarray(restored))
