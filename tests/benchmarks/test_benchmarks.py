@@ -166,3 +166,18 @@ def test_versions_table_sets_stacks_side_by_side_with_ratios_against_the_first()
     assert rows["| `python -m train ppo`, whole command (s)"].endswith("| 60.0 | 30.0 (2.00x) |")
     # mean and Student-t interval of (-0.95, -0.97, -0.96): -0.96 +- 4.303 * 0.01 / sqrt(3)
     assert rows["| PPO paper test, seeds 0-2"].endswith("| -0.960 [-0.985, -0.935] (worst -0.970) |")
+
+
+@pytest.mark.slow
+def test_sb3_threads_benchmark_times_both_settings(tmp_path):
+    from benchmarks import sb3_threads
+
+    assert (
+        sb3_threads.main(
+            ["--timesteps", "128", "--envs", "2", "--n-steps", "64", "--rounds", "1", "--out", str(tmp_path)]
+        )
+        == 0
+    )
+    result = json.loads((tmp_path / "sb3_threads.json").read_text())
+    assert set(result["rates"]) == {str(result["default_threads"]), "1"}
+    assert all(rate > 0 for rates in result["rates"].values() for rate in rates) and result["speedup_one_thread"] > 0
