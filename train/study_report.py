@@ -109,7 +109,8 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         "",
         "Random references, random initial attitudes, noise where the variant has it. Total reward: mean [95 % t CI]"
         " over seeds of each seed's battery mean (learned) or over episodes (classical). P(beats LQR): the share of "
-        "paired episodes with a higher total reward than LQR's (ties count half), with a bootstrap CI over the pairs.",
+        "paired episodes with a higher total reward than LQR's (ties, within 1e-5 of LQR's magnitude: float "
+        "rounding, count half), with a bootstrap CI over the pairs.",
         "",
         "| agent | kind | total reward | P(beats LQR) | training (s) |",
         "|---|---|---|---|---|",

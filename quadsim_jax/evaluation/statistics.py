@@ -66,23 +66,28 @@ def _percentile_interval(estimates: np.ndarray, confidence: float) -> tuple[floa
     return float(np.quantile(estimates, tail)), float(np.quantile(estimates, 1 - tail))
 
 
-TIE = 1e-6  # |difference| counted as a tie: float32 rounding of an episode's total reward, not a result
+TIE = 1e-6  # |difference| counted as a tie whatever the scale
+# ... and relative to the baseline's magnitude: the float32 rounding of an episode's total reward, not a result. LQR
+# and linear MPC (the same control law on noise-free variants) differ by at most 2.1e-6 relative there, per episode.
+TIE_RELATIVE = 1e-5
 
 
-def probability_of_improvement(scores, baseline, tie: float = TIE) -> float:
-    """P(score > baseline) + P(score ~ baseline) / 2 over paired entries (the same episodes for both); pairs
-    within `tie` of each other count as ties."""
-    return float(_improvement(_paired_difference(scores, baseline), tie, axis=None))
+def probability_of_improvement(scores, baseline) -> float:
+    """P(score > baseline) + P(score ~ baseline) / 2 over paired entries (the same episodes for both); pairs within
+    `TIE` or `TIE_RELATIVE` x |baseline| of each other count as ties."""
+    difference, tie = _paired_difference(scores, baseline)
+    return float(_improvement(difference, tie, axis=None))
 
 
-def _paired_difference(scores, baseline) -> np.ndarray:
+def _paired_difference(scores, baseline) -> tuple[np.ndarray, np.ndarray]:
+    """`scores - baseline` and the tie tolerance of each pair."""
     scores, baseline = np.asarray(scores, np.float64), np.asarray(baseline, np.float64)
     if scores.shape != baseline.shape:
         raise ValueError(f"scores and baseline must be paired (same shape); got {scores.shape}, {baseline.shape}")
-    return scores - baseline
+    return scores - baseline, np.maximum(TIE, TIE_RELATIVE * np.abs(baseline))
 
 
-def _improvement(difference: np.ndarray, tie: float, axis: int | None) -> np.ndarray:
+def _improvement(difference: np.ndarray, tie: np.ndarray, axis: int | None) -> np.ndarray:
     return np.mean(difference > tie, axis=axis) + 0.5 * np.mean(np.abs(difference) <= tie, axis=axis)
 
 
@@ -90,10 +95,10 @@ def paired_bootstrap_ci(
     scores, baseline, seed: int = 0, confidence: float = CONFIDENCE, resamples: int = BOOTSTRAP_RESAMPLES
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of `probability_of_improvement`, resampling the pairs together."""
-    difference = _paired_difference(np.ravel(scores), np.ravel(baseline))
+    difference, tie = _paired_difference(np.ravel(scores), np.ravel(baseline))
     rng = np.random.default_rng(seed)
     draws = rng.integers(0, difference.size, size=(resamples, difference.size))
-    return _percentile_interval(_improvement(difference[draws], TIE, axis=-1), confidence)
+    return _percentile_interval(_improvement(difference[draws], tie[draws], axis=-1), confidence)
 
 
 def summary(values, seed: int = 0, bounds: tuple[float, float] = (-math.inf, math.inf)) -> dict:

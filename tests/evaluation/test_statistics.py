@@ -49,6 +49,9 @@ def test_probability_of_improvement_counts_pairs_with_half_ties():
     assert statistics.probability_of_improvement(scores, baseline) == pytest.approx(brute) == 0.625
     assert statistics.probability_of_improvement(baseline, baseline) == 0.5
     assert statistics.probability_of_improvement(baseline + 1e-8, baseline) == 0.5  # rounding is a tie
+    rewards = np.array([-4.04435, -3.9, -5.2])  # episode totals of about -4: float32 rounding moves them ~1e-6
+    assert statistics.probability_of_improvement(rewards + 2e-5, rewards) == 0.5  # 5e-6 relative: a tie
+    assert statistics.probability_of_improvement(rewards + 3e-4, rewards) == 1.0  # 6e-5 relative: a real win
     low, high = statistics.paired_bootstrap_ci(scores + 10, baseline)
     assert low == high == 1.0
     with pytest.raises(ValueError, match="paired"):
