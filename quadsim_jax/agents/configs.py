@@ -27,6 +27,7 @@ from quadsim_jax.agents.hyperparameters import (
 from quadsim_jax.config import PARAM_DEFAULTS, EnvConfig
 
 ALGORITHMS = ("ppo", "sac", "apg")
+SEED_LIMIT = 2**32  # seeds are drawn as jax.random.PRNGKey(seed): 32 bits
 ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
 __all__ = [
@@ -144,9 +145,13 @@ class RunSettings:
     eval_episodes: int = setting(0, "also run the robust test with this many episodes (0: off)")
 
     def validate(self) -> None:
-        """Raises ValueError for fewer than one seed or a robust test of one episode."""
+        """Raises ValueError for no seed, a seed without a key of its own or a robust test of one episode."""
         if self.seeds < 1:
             raise ValueError(f"seeds must be at least 1; got {self.seeds}")
+        if not 0 <= self.seed <= SEED_LIMIT - self.seeds:  # jax.random.PRNGKey(s) repeats keys beyond 32 bits
+            raise ValueError(
+                f"seed must be in [0, 2**32 - seeds] so that every seed has a key of its own; got {self.seed}"
+            )
         if self.eval_episodes < 0 or self.eval_episodes == 1:
             raise ValueError(f"eval_episodes must be 0 (off) or at least 2; got {self.eval_episodes}")
 

@@ -259,6 +259,8 @@ def test_a_run_whose_params_turn_non_finite_stops_with_an_error_and_reports_no_r
         ("--reward-scaling", "1e38", "reward_scaling must be at most"),
         ("--learning-rate", "inf", "learning_rate must be finite"),
         ("--gae-lambda", "0", "gae_lambda must be in (0, 1]"),
+        ("--seed", str(2**32), "seed must be in [0, 2**32 - seeds]"),  # jax.random.PRNGKey(2**32) is seed 0's key
+        ("--seed", "-1", "seed must be in [0, 2**32 - seeds]"),
     ],
 )
 def test_hyperparameters_out_of_range_exit_2_naming_the_field(capsys, flag, value, says):
