@@ -12,7 +12,6 @@ import sys
 # any JAX import.
 CPU_DEVICES = {"ppo": 2, "sac": 2, "apg": 2, "study": 2}
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
-TRAINERS = ("ppo", "sac", "apg")
 
 COMMANDS = {
     "ppo": ("train.trainers", "PPO on the vectorised env (1..N seeds in one program), then the paper's test"),
@@ -22,6 +21,9 @@ COMMANDS = {
     "sb3": ("train.sb3_agents", "the paper's Stable-Baselines3 agents through the Gymnasium adapter"),
     "study": ("train.study", "N seeds of each learned agent against the classical controllers, with intervals"),
 }
+
+
+TRAINERS = tuple(name for name, (module, _) in COMMANDS.items() if module == "train.trainers")
 
 
 def _usage() -> str:

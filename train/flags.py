@@ -135,6 +135,5 @@ def resolve(algo: str, args: argparse.Namespace, devices: int) -> tuple[RunConfi
         config.validate(devices)
     except (TypeError, ValueError) as error:
         raise UsageError(str(error)) from None
-    if config.trainer.max_devices_per_host:
-        devices = min(devices, config.trainer.max_devices_per_host)
+    devices = config.trainer.devices_used(devices)
     return config, RunOptions(args.out, args.resume, args.compilation_cache, devices)

@@ -114,4 +114,4 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
 
 
-make_train, train = driver.entry_points(make_trainer)
+make_train, train = driver.entry_points("apg", make_trainer)

@@ -77,6 +77,11 @@ def network_factory(algo: str, **kwargs: Any) -> Callable[..., Any]:
     return functools.partial(getattr(network_lib, _FACTORIES[algo]), **kwargs)
 
 
+def config_network_factory(config: RunConfig) -> Callable[..., Any]:
+    """The network factory of a run config: its algorithm's, with its network section's settings bound."""
+    return network_factory(config.algo, **network_lib.factory_kwargs(config.network))
+
+
 def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: RunConfig) -> pathlib.Path:
     """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>`;
     returns that folder."""
@@ -84,7 +89,7 @@ def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: 
         observation_size=OBS_SIZE,
         action_size=ACTION_SIZE,
         normalize_observations=config.trainer.normalize_observations,
-        network_factory=network_factory(config.algo, **network_lib.factory_kwargs(config.network)),
+        network_factory=config_network_factory(config),
     )
     network.algo = config.algo
     _brax_compat.drop_unset_kwargs(network)

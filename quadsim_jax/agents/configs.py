@@ -235,11 +235,9 @@ class RunConfig:
         raises ValueError (TypeError for a wrongly typed env value) naming the field otherwise."""
         from quadsim_jax.env import make  # the env's own checks, across its fields
 
-        if self.trainer.max_devices_per_host:
-            devices = min(devices, self.trainer.max_devices_per_host)
         self.run.validate()
         self.network.validate()
-        self.trainer.validate(devices)
+        self.trainer.validate(self.trainer.devices_used(devices))
         make(**self.env_settings())
         return self
 

@@ -20,7 +20,6 @@ import jax.numpy as jnp
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
-from quadsim_jax.agents import networks as network_lib
 from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.env import make
@@ -90,8 +89,9 @@ def setup(config: RunConfig, devices: int):
     config.validate(devices)
     env, eval_env = training_envs(config)
     normalize = running_statistics.normalize if config.trainer.normalize_observations else (lambda x, y: x)
-    factory = checkpoint.network_factory(config.algo, **network_lib.factory_kwargs(config.network))
-    network = factory(env.observation_size, env.action_size, preprocess_observations_fn=normalize)
+    network = checkpoint.config_network_factory(config)(
+        env.observation_size, env.action_size, preprocess_observations_fn=normalize
+    )
     return env, eval_env, wrap_for_training(env, env.episode_length), network
 
 
@@ -149,10 +149,9 @@ def fit(
     return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params)
 
 
-def entry_points(make_trainer: Callable[[RunConfig, int], Trainer]) -> tuple[Callable, Callable]:
-    """`(make_train, train)` of a trainer module, each taking a `RunConfig` of its algorithm (default: the
+def entry_points(algo: str, make_trainer: Callable[[RunConfig, int], Trainer]) -> tuple[Callable, Callable]:
+    """`(make_train, train)` of `algo`'s trainer, each taking a `RunConfig` of that algorithm (default: the
     `RunConfig.default` that `python -m train <algo>` runs)."""
-    algo = make_trainer.__module__.rsplit(".", 1)[-1]
 
     def config_of(config: RunConfig | None) -> RunConfig:
         config = RunConfig.default(algo) if config is None else config

@@ -91,6 +91,10 @@ class TrainerConfig:
     def _fractions(self) -> tuple[str, ...]:
         return ()
 
+    def devices_used(self, available: int) -> int:
+        """How many of `available` local devices a run uses: all, or at most `max_devices_per_host`."""
+        return min(available, self.max_devices_per_host) if self.max_devices_per_host else available
+
     @property
     def num_epochs(self) -> int:
         """Evaluation intervals after the first evaluation."""

@@ -193,4 +193,4 @@ def temperature_loss(network: sac_networks.SACNetworks, target_entropy: float):
     return loss
 
 
-make_train, train = driver.entry_points(make_trainer)
+make_train, train = driver.entry_points("sac", make_trainer)
