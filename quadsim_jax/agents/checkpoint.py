@@ -3,15 +3,20 @@
 A checkpoint folder `<dir>/<step:012d>/` holds the orbax-saved tuple `(normalizer_params, policy_params[,
 value_params])` (`AgentParams` in order; PPO keeps its value params, for resuming), `network_config.json` (brax's:
 the algorithm, the network factory's keyword arguments, whether observations are normalised, the observation and
-action sizes) and `run_config.json`, the `RunConfig` it was trained with. A checkpoint written before run configs
-were stored loads with `config` None.
+action sizes), `run_config.json`, the `RunConfig` it was trained with, and `checksums.json`, the SHA-256 of every
+other file. A folder is written under a temporary name and renamed when whole; `load` checks every checksum and
+the stored arrays' shapes against the networks the config builds. A checkpoint written before run configs (or
+checksums) were stored loads with `config` None (unchecked).
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
+import os
 import pathlib
+import shutil
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -31,6 +36,7 @@ from brax.training.agents.sac import networks as _sac_networks
 
 CONFIG_FILE = "network_config.json"
 RUN_CONFIG_FILE = "run_config.json"
+CHECKSUM_FILE = "checksums.json"
 
 _FACTORIES = {"ppo": "make_ppo_networks", "sac": "make_sac_networks", "apg": "make_apg_networks"}
 _INFERENCE_FNS = {
@@ -83,8 +89,8 @@ def config_network_factory(config: RunConfig) -> Callable[..., Any]:
 
 
 def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: RunConfig) -> pathlib.Path:
-    """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>`;
-    returns that folder."""
+    """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>` (whole
+    or not at all: built under a temporary name, then renamed over any folder of that step); returns that folder."""
     network = _brax_checkpoint.network_config(
         observation_size=OBS_SIZE,
         action_size=ACTION_SIZE,
@@ -94,10 +100,44 @@ def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: 
     network.algo = config.algo
     _brax_compat.drop_unset_kwargs(network)
     stored = jax.tree.map(jax.device_get, AgentParams(*params).stored())
-    folder = pathlib.Path(directory).absolute() / f"{step:012d}"
-    _brax_checkpoint.save(pathlib.Path(directory).absolute(), step, stored, network, CONFIG_FILE)
-    (folder / RUN_CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=2))
+    directory = pathlib.Path(directory).absolute()
+    folder = directory / f"{step:012d}"
+    staging = directory / f".{folder.name}.{os.getpid()}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    _brax_checkpoint.save(staging, step, stored, network, CONFIG_FILE)
+    (staging / folder.name / RUN_CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=2))
+    (staging / folder.name / CHECKSUM_FILE).write_text(json.dumps(checksums(staging / folder.name), indent=1))
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(staging / folder.name, folder)
+    staging.rmdir()
     return folder
+
+
+def checksums(folder: pathlib.Path) -> dict[str, str]:
+    """`{path relative to folder: SHA-256}` of every file under `folder` but `CHECKSUM_FILE`."""
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != CHECKSUM_FILE)
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
+def verify(folder: pathlib.Path) -> None:
+    """Raises ValueError naming the first file of `folder` that is missing or differs from its stored checksum
+    (nothing to check in a checkpoint saved before checksums were)."""
+    path = folder / CHECKSUM_FILE
+    if not path.is_file():
+        return
+    try:
+        expected = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path} is not readable JSON: {error}") from None
+    if not isinstance(expected, dict):
+        raise ValueError(f"{path} must map file names to checksums; got {type(expected).__name__}")
+    for name, digest in expected.items():
+        file = folder / name
+        if not file.is_file():
+            raise ValueError(f"{file} is missing from the checkpoint (listed in {CHECKSUM_FILE})")
+        if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
+            raise ValueError(f"{file} does not match its checksum in {CHECKSUM_FILE}: the checkpoint is damaged")
 
 
 def resolve(path: str | pathlib.Path) -> pathlib.Path:
@@ -125,10 +165,11 @@ def resolve(path: str | pathlib.Path) -> pathlib.Path:
 def load(path: str | pathlib.Path) -> Checkpoint:
     """The checkpoint at `path` (see `resolve`).
 
-    Raises ValueError naming the file for an unreadable network config, run config or parameter file, and for a
-    config whose observation size disagrees with the stored normaliser or network.
+    Raises ValueError naming the file for one that differs from its checksum, an unreadable network config, run
+    config or parameter file, and for stored arrays of other shapes than the config's networks.
     """
     path = resolve(path)
+    verify(path)
     try:
         config = _brax_checkpoint.load_config(path / CONFIG_FILE)
         algo = config.algo
@@ -140,7 +181,8 @@ def load(path: str | pathlib.Path) -> Checkpoint:
         params = AgentParams.of(_brax_checkpoint.load(path))
     except Exception as error:  # noqa: BLE001 - orbax raises many types for a damaged folder
         raise ValueError(f"{path} holds no readable parameters (orbax: {type(error).__name__}: {error})") from None
-    _check_sizes(path, config, params, networks)
+    _check_sizes(path, config, params)
+    _check_shapes(path, params, networks)
     return Checkpoint(algo, networks, params, _load_run_config(path, algo))
 
 
@@ -157,8 +199,8 @@ def _load_run_config(path: pathlib.Path, algo: str) -> RunConfig | None:
     return run_config
 
 
-def _check_sizes(path: pathlib.Path, config: Any, params: AgentParams, networks: Any) -> None:
-    """Refuses a config whose observation size disagrees with the stored arrays."""
+def _check_sizes(path: pathlib.Path, config: Any, params: AgentParams) -> None:
+    """Refuses a config whose observation size disagrees with the stored normaliser."""
     size = int(
         config.observation_size
         if not isinstance(config.observation_size, (tuple, list))
@@ -170,14 +212,26 @@ def _check_sizes(path: pathlib.Path, config: Any, params: AgentParams, networks:
         raise ValueError(
             f"{path / CONFIG_FILE} says observation_size {size}, but the stored normaliser has {np.shape(mean)[-1]}"
         )
-    try:
-        jax.eval_shape(
-            lambda p: networks.policy_network.apply(params.normalizer, p, jnp.zeros((1, size))), params.policy
-        )
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{path / CONFIG_FILE} says observation_size {size}, which the stored policy cannot take: {error}"
-        ) from None
+
+
+def _check_shapes(path: pathlib.Path, params: AgentParams, networks: Any) -> None:
+    """Refuses stored networks whose arrays are not those the network config builds (other layers or sizes)."""
+    built = {"policy": networks.policy_network}
+    if params.value is not None and hasattr(networks, "value_network"):
+        built["value"] = networks.value_network
+    for name, network in built.items():
+        expected = _shapes(jax.eval_shape(network.init, jax.random.PRNGKey(0)))
+        stored = _shapes(getattr(params, name))
+        if stored != expected:
+            differ = sorted(set(stored.items()) ^ set(expected.items()))[0][0]
+            raise ValueError(
+                f"{path / CONFIG_FILE} builds a {name} network of other arrays than those stored (first differing: "
+                f"{differ}): the config or the parameters were changed after saving"
+            )
+
+
+def _shapes(tree: Any) -> dict[str, tuple[int, ...]]:
+    return {jax.tree_util.keystr(k): tuple(np.shape(v)) for k, v in jax.tree_util.tree_flatten_with_path(tree)[0]}
 
 
 def load_config(path: str | pathlib.Path) -> dict[str, Any]:

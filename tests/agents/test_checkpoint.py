@@ -75,6 +75,9 @@ def test_a_checkpoint_without_a_run_config_loads_and_a_damaged_one_is_refused(tm
     run_file = folder / checkpoint.RUN_CONFIG_FILE
     stored = json.loads(run_file.read_text())
     run_file.write_text(json.dumps(RunConfig.default("ppo").to_dict()))
+    with pytest.raises(ValueError, match=f"{run_file} does not match its checksum"):
+        checkpoint.load(folder)
+    (folder / checkpoint.CHECKSUM_FILE).unlink()  # unchecked, as a checkpoint saved before checksums were
     with pytest.raises(ValueError, match="is a ppo config, but network_config.json says sac"):
         checkpoint.load(folder)
     run_file.write_text(json.dumps({**stored, "trainer": {**stored["trainer"], "tau": "fast", "rate": 1}}))
@@ -114,6 +117,7 @@ def test_bad_paths_and_algorithms_raise(tmp_path):
 def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
     _, params = _params("ppo", jax.random.PRNGKey(5))
     folder = checkpoint.save(tmp_path / "run", 7, params, CONFIGS["ppo"])
+    (folder / checkpoint.CHECKSUM_FILE).unlink()  # unchecked: what the loader itself makes of damaged files
     config_file = folder / checkpoint.CONFIG_FILE
     good = config_file.read_text()
     config_file.write_text("{ not json")
@@ -133,6 +137,44 @@ def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
             item.write_bytes(b"\x00broken")
     with pytest.raises(ValueError, match="no readable parameters"):
         checkpoint.load(folder)
+
+
+def test_a_flipped_bit_or_an_edited_config_is_refused_naming_the_file(tmp_path):
+    _, params = _params("ppo", jax.random.PRNGKey(5))
+    folder = checkpoint.save(tmp_path, 7, params, CONFIGS["ppo"])
+    assert sorted(json.loads((folder / checkpoint.CHECKSUM_FILE).read_text())) == sorted(
+        str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() and p.name != checkpoint.CHECKSUM_FILE
+    )
+    data = max((p for p in folder.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)  # the arrays
+    good = data.read_bytes()
+    flipped = bytearray(good)
+    flipped[len(good) // 2] ^= 0x10
+    data.write_bytes(bytes(flipped))
+    with pytest.raises(ValueError, match=f"{data} does not match its checksum"):
+        checkpoint.load(folder)
+    data.write_bytes(good)
+    config_file = folder / checkpoint.CONFIG_FILE
+    edited = json.loads(config_file.read_text())
+    edited["network_factory_kwargs"]["odd_policy"] = not edited["network_factory_kwargs"].get("odd_policy", True)
+    config_file.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match=f"{config_file} does not match its checksum"):
+        checkpoint.load(folder)
+    (folder / checkpoint.CHECKSUM_FILE).unlink()
+    (folder / checkpoint.RUN_CONFIG_FILE).unlink()
+    edited["network_factory_kwargs"]["policy_hidden_layer_sizes"] = [8, 4]  # arrays the stored ones are not
+    config_file.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="builds a policy network of other arrays than those stored"):
+        checkpoint.load(folder)
+
+
+def test_a_save_over_an_existing_step_replaces_it_whole(tmp_path):
+    _, first = _params("sac", jax.random.PRNGKey(1))
+    _, second = _params("sac", jax.random.PRNGKey(2))
+    checkpoint.save(tmp_path, 5, first, CONFIGS["sac"])
+    folder = checkpoint.save(tmp_path, 5, second, CONFIGS["sac"])
+    assert [p.name for p in tmp_path.iterdir()] == [folder.name]  # no staging folder left behind
+    for saved, loaded in zip(jax.tree.leaves(second), jax.tree.leaves(checkpoint.load(folder).params), strict=True):
+        np.testing.assert_array_equal(np.asarray(saved), np.asarray(loaded))
 
 
 def test_a_population_stacks_the_seeds_and_acts_like_each_checkpoint(tmp_path):
