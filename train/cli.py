@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import errno
+import fcntl
 import importlib.metadata
 import json
 import math
 import os
 import pathlib
 import re
+import shutil
 import sys
 import threading
 from collections.abc import Iterator
@@ -49,7 +52,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 def run_main(main, argv: list[str]) -> int:
     """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `TrainingDiverged` one
-    line and exit status 1."""
+    line and exit status 1; the folders it locked are released when it returns."""
     try:
         return int(main(argv) or 0)
     except UsageError as error:
@@ -58,6 +61,8 @@ def run_main(main, argv: list[str]) -> int:
     except TrainingDiverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    finally:
+        release_locks()
 
 
 # XLA:CPU's AOT loader compares the features a cached executable was compiled with against the host's, and the
@@ -121,6 +126,86 @@ def run_folder(out: str | None, command: str) -> pathlib.Path:
     return pathlib.Path(out or os.path.join("runs", f"{command}-{stamp}")).absolute()
 
 
+LOCK_FILE = ".lock"
+_held_locks: dict[pathlib.Path, Any] = {}  # folder -> its open lock file, held until the command ends
+
+
+def make_folder(folder: pathlib.Path, flag: str = "--out") -> pathlib.Path:
+    """Creates `folder` (and its parents); raises UsageError if it is a file or cannot be written."""
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{flag} {folder} is a file; give a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UsageError(f"{flag} {folder} cannot be created: {error.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {folder} is not writable")
+    return folder
+
+
+def lock_folder(folder: pathlib.Path, flag: str = "--out") -> None:
+    """Makes this process `folder`'s only writer until `release_locks` (`run_main` calls it when the command ends):
+    an exclusive lock on `folder/.lock`, which the kernel releases if the process dies however it dies; raises
+    UsageError while another process holds it."""
+    folder = make_folder(folder, flag)
+    if folder in _held_locks:
+        return
+    handle = open(folder / LOCK_FILE, "a+")  # noqa: SIM115 - held open until release_locks
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as error:
+        if error.errno not in (errno.EAGAIN, errno.EACCES):
+            raise
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise UsageError(f"{flag} {folder} is being written by {holder}; wait for it or give another {flag}") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"process {os.getpid()}")
+    handle.flush()
+    _held_locks[folder] = handle
+
+
+def release_locks() -> None:
+    """Releases every folder this process locked (`lock_folder`)."""
+    while _held_locks:
+        _held_locks.popitem()[1].close()
+
+
+def claim_run_folder(folder: pathlib.Path, overwrite: bool = False, resume: bool = False) -> pathlib.Path:
+    """Locks `folder` for a new run (`lock_folder`) and clears it: a folder holding a run is refused unless
+    `overwrite` (its contents removed) or `resume` (kept, to continue it); one holding anything else is refused."""
+    lock_folder(folder)
+    contents = [p for p in folder.iterdir() if p.name != LOCK_FILE]
+    if not contents or resume:
+        return folder
+    if not any((folder / name).exists() for name in ("run.json", "config.json")):
+        raise UsageError(f"--out {folder} holds files that are not a run; give a new or empty folder")
+    if not overwrite:
+        state = "a finished run" if (folder / "metrics.json").is_file() else "an unfinished run"
+        raise UsageError(
+            f"--out {folder} holds {state}; --overwrite replaces it, --resume {folder} continues an unfinished one"
+        )
+    for path in contents:
+        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    return folder
+
+
+def relative(path: str | pathlib.Path, folder: pathlib.Path) -> str:
+    """`path` relative to `folder` where it lies inside it (a copied or moved folder keeps working), else as is."""
+    path = pathlib.Path(path)
+    try:
+        return str(path.absolute().relative_to(folder.absolute()))
+    except ValueError:
+        return str(path)
+
+
+def inside(path: str, folder: pathlib.Path) -> pathlib.Path:
+    """A path that `relative` stored, read back: relative ones are inside `folder`."""
+    return folder / path
+
+
 def versions() -> dict[str, str]:
     """Installed versions of the packages a run depends on."""
     return {name: importlib.metadata.version(name) for name in ("jax", "brax", "flax", "optax", "quadsim-jax")}
@@ -140,6 +225,8 @@ def read_json(path: pathlib.Path) -> Any:
     damaged: `write_json` never leaves half a file)."""
     try:
         return json.loads(pathlib.Path(path).read_text())
+    except OSError as error:
+        raise UsageError(f"{path} cannot be read: {error.strerror}") from None
     except (ValueError, UnicodeDecodeError) as error:
         raise UsageError(f"{path} is not readable JSON ({error}); delete it to recompute it") from None
 

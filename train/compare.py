@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import pathlib
 import re
 
 import jax
@@ -18,7 +19,7 @@ from quadsim_jax import evaluation
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation.metrics import METRICS
-from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
+from train.cli import HelpFormatter, Parser, UsageError, lock_folder, parse_variants, run_folder, run_main, split_list
 
 
 def build_parser(command: str = "compare") -> argparse.ArgumentParser:
@@ -84,6 +85,7 @@ def _main(command: str, argv: list[str] | None) -> int:
     if not policies:
         raise UsageError("nothing to compare: no controllers selected and no checkpoint given")
     out = str(run_folder(args.out, command))
+    lock_folder(pathlib.Path(out))
 
     key = jax.random.PRNGKey(args.seed)
     results = {}

@@ -29,6 +29,7 @@ class RunOptions(NamedTuple):
     resume: str | None
     compilation_cache: str
     devices: int
+    overwrite: bool = False
 
     def manifest(self) -> dict[str, Any]:
         """`run.json`'s content: these options and the installed versions."""
@@ -73,7 +74,14 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     run = parser.add_argument_group(SECTION_TITLES["run"])
     _add_section(run, default.run)
     run.add_argument("--out", default=None, help="results folder (default: runs/<algo>-<timestamp>)")
-    run.add_argument("--resume", default=None, help="checkpoint folder to start every seed from")
+    run.add_argument(
+        "--resume",
+        default=None,
+        metavar="PATH",
+        help="an unfinished run folder to continue from its last snapshot (in place, with its config), or a "
+        "checkpoint folder to start every seed of a new run from",
+    )
+    run.add_argument("--overwrite", action="store_true", help="replace the run that --out holds (refused without it)")
     add_compilation_cache_flag(run)
     distributed.add_flags(parser)
     for name in ("trainer", "network", "env"):
@@ -128,6 +136,15 @@ def run_config(algo: str, args: argparse.Namespace) -> RunConfig:
     return dataclasses.replace(config, env_params=params)
 
 
+def given_flags(algo: str, argv: list[str]) -> set[str]:
+    """The destinations of the flags that `argv` gives explicitly (whatever their values)."""
+    parser = build_parser(algo)
+    unset = object()
+    names = [action.dest for action in parser._actions if action.dest != "help"]
+    parser.set_defaults(**dict.fromkeys(names, unset))
+    return {name for name, value in vars(parser.parse_args(argv)).items() if value is not unset}
+
+
 def resolve(algo: str, args: argparse.Namespace, devices: int) -> tuple[RunConfig, RunOptions]:
     """The run's validated config and options; raises UsageError naming the field of a bad setting."""
     config = run_config(algo, args)
@@ -136,4 +153,4 @@ def resolve(algo: str, args: argparse.Namespace, devices: int) -> tuple[RunConfi
     except (TypeError, ValueError) as error:
         raise UsageError(str(error)) from None
     devices = config.trainer.devices_used(devices)
-    return config, RunOptions(args.out, args.resume, args.compilation_cache, devices)
+    return config, RunOptions(args.out, args.resume, args.compilation_cache, devices, args.overwrite)

@@ -1,4 +1,5 @@
-"""The record of a training run: `training_log.csv` (one row per progress report and seed) and TensorBoard events."""
+"""The record of a training run: its progress lines, `training_log.csv` (one row per progress report and seed) and
+TensorBoard events."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import csv
 import math
 import os
 import pathlib
+import time
 from typing import Any
 
 import numpy as np
@@ -78,3 +80,67 @@ class RunLog:
         """Closes the event files."""
         for writer in self._writers.values():
             writer.close()
+
+
+class Progress:
+    """Prints one line per evaluation: env steps of the planned total, steps/s, eval reward, elapsed, ETA."""
+
+    def __init__(
+        self, algo: str, seeds: list[int], total_steps: int, log: RunLog, eval_episodes: int, replayed: int = 0
+    ):
+        self.algo, self.seeds, self.total, self.log, self.replayed = algo, seeds, total_steps, log, replayed
+        self.resumed_steps = 0
+        self.eval_episodes = eval_episodes
+        consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+        self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive and len(seeds) > 2 else ",".join(map(str, seeds))
+        self.start = time.perf_counter()
+        self.first: float | None = None
+        self.history: list[dict[str, Any]] = []
+        self.seed_histories: list[list[dict[str, Any]]] = [[] for _ in seeds]
+
+    def entry(self, entry: dict[str, Any]) -> None:
+        """Records and prints one history entry of `quadsim_jax.agents.driver.train` (values per seed); the
+        `replayed` entries of a resumed run are recorded, and the last of them said in one line."""
+        self.history.append(entry)
+        for i, seed in enumerate(self.seeds):
+            self.seed_histories[i].append(_seed_entry(entry, i))
+            self.log.add(seed, self.seed_histories[i][-1])
+        if len(self.history) < self.replayed:
+            return
+        if len(self.history) == self.replayed:
+            reward = float(np.mean(entry["eval_rewards"]))
+            print(
+                f"  [{self.algo} seed {self.label}] resumed from the snapshot at {entry['env_steps']:,d} steps "
+                f"(validation reward {reward:.3f})",
+                flush=True,
+            )
+            self.first = time.perf_counter() - self.start
+            self.resumed_steps = entry["env_steps"]
+            return
+        self._print(entry["env_steps"], float(np.mean(entry["eval_rewards"])), entry["sps"])
+
+    def _print(self, steps: int, reward: float, sps: float) -> None:
+        now = time.perf_counter() - self.start
+        tag = f"  [{self.algo} seed {self.label}]"
+        if self.first is None:
+            self.first = now
+            print(
+                f"{tag} initial validation reward {reward:.3f} after {now:.1f} s; compiling the training step...",
+                flush=True,
+            )
+            return
+        steps = min(steps, self.total)
+        rate = (steps - self.resumed_steps) / max(now - self.first, 1e-9)
+        left = (self.total - steps) / rate if rate > 0 else math.nan
+        print(
+            f"{tag} {steps:>10,d}/{self.total:,d} steps  {sps:>8,.0f} steps/s  validation reward {reward:8.3f}  "
+            f"elapsed {now:5.1f} s  ETA {left:4.0f} s",
+            flush=True,
+        )
+
+
+def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
+    """Seed `i`'s view of a multi-seed history entry, with its evaluation summarised."""
+    out = {k: v[i] if isinstance(v, list) else v for k, v in entry.items()}
+    out["eval_mean"], out["eval_ci95"], out["eval_episodes"] = eval_summary(out.pop("eval_rewards"))
+    return out

@@ -27,7 +27,7 @@ from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.evaluation.metrics import METRICS
 from quadsim_jax.rollout import Policy
-from train.cli import HelpFormatter, Parser, UsageError, parse_variants, run_folder, run_main, split_list
+from train.cli import HelpFormatter, Parser, UsageError, lock_folder, parse_variants, run_folder, run_main, split_list
 from train.run_log import RunLog, eval_summary
 
 ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
@@ -197,7 +197,7 @@ def _main(command: str, argv: list[str] | None) -> int:
 
     torch.set_num_threads(args.torch_threads)
 
-    os.makedirs(args.out, exist_ok=True)
+    lock_folder(pathlib.Path(args.out))
     log = RunLog(pathlib.Path(args.out))
     key = jax.random.PRNGKey(args.seed)
     results, robust, training = {}, {}, {}

@@ -36,7 +36,18 @@ from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
 from train import distributed, flags, study_report, trainers
-from train.cli import HelpFormatter, Parser, UsageError, read_json, run_folder, run_main, split_list, write_json
+from train.cli import (
+    HelpFormatter,
+    Parser,
+    UsageError,
+    inside,
+    lock_folder,
+    read_json,
+    run_folder,
+    run_main,
+    split_list,
+    write_json,
+)
 
 HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json reports at its top level
 TABLE3_VARIANT = "linear-deterministic"  # the paper's Table 3: this variant, its signal metrics on phi
@@ -96,7 +107,7 @@ class Clock:
 
 
 RUN_FLAGS = (  # a trainer's own run settings, which the study sets for every trainer
-    *("seed", "seeds", "eval_episodes", "out", "resume", "compilation_cache"),
+    *("seed", "seeds", "eval_episodes", "out", "resume", "overwrite", "compilation_cache"),
     *("coordinator", "num_processes", "process_id"),
 )
 
@@ -104,12 +115,7 @@ RUN_FLAGS = (  # a trainer's own run settings, which the study sets for every tr
 def run_config(algo: str, args, train_args: list[str]) -> RunConfig:
     """`algo`'s run config: its defaults, `train_args` (flags of `python -m train <algo>`) and the study's seeds;
     raises UsageError for a bad flag or one of the run's own settings, which the study sets."""
-    parser = flags.build_parser(algo)
-    unset = object()
-    parser.set_defaults(**dict.fromkeys(RUN_FLAGS, unset))
-    given = [
-        name for name, value in vars(parser.parse_args(train_args)).items() if name in RUN_FLAGS and value is not unset
-    ]
+    given = [name for name in RUN_FLAGS if name in flags.given_flags(algo, train_args)]
     if given:
         names = ", ".join("--" + name.replace("_", "-") for name in given)
         raise UsageError(f"--train-args must leave the run's own settings to the study; {algo}'s sets {names}")
@@ -130,7 +136,8 @@ def train_algo(config: RunConfig, args, folder: pathlib.Path) -> dict[str, Any] 
     if distributed.broadcast((folder / "metrics.json").is_file()):
         return read_json(folder / "metrics.json") if distributed.is_main() else None
     devices = len(driver.local_devices(config.trainer.max_devices_per_host))
-    trainers.start_run_folder(folder, config, flags.RunOptions(str(folder), None, args.compilation_cache, devices))
+    options = flags.RunOptions(str(folder), str(folder), args.compilation_cache, devices)  # goes on if unfinished
+    trainers.start_run_folder(folder, config, options)
     summary = trainers.train_and_evaluate(config, folder, paper_test=False)
     return None if summary is None else read_json(folder / "metrics.json")
 
@@ -143,7 +150,7 @@ def check_settings(args, configs: dict[str, RunConfig], out: pathlib.Path) -> No
     configs, the battery's episodes and key, on which the cached results depend); records the latter."""
     for algo, config in configs.items():
         folder = out / algo
-        if (folder / "metrics.json").is_file() and read_json(folder / "config.json") != config.to_dict():
+        if (folder / "config.json").is_file() and read_json(folder / "config.json") != config.to_dict():
             raise UsageError(
                 f"--out holds a {algo} training of another config ({folder / 'config.json'}); resume the study with "
                 "the settings it was started with, or give a new --out"
@@ -163,12 +170,12 @@ def train_seconds(metrics: dict[str, Any]) -> float:
     return float(max(metrics["train_wall_s"]))
 
 
-def chosen_checkpoints(metrics: dict[str, Any], policy: str) -> tuple[str, list[str]]:
-    """`(kind, folders)`: every seed's best checkpoint if asked and kept for every seed, else its final one."""
+def chosen_checkpoints(metrics: dict[str, Any], policy: str, folder: pathlib.Path) -> tuple[str, list[str]]:
+    """`(kind, folders)`: every seed's best checkpoint if asked and kept for every seed, else its final one (the
+    paths of the run in `folder`, which `metrics.json` stores relative to it)."""
     best = metrics.get("best_checkpoints") or []
-    if policy == "best" and len(best) == len(metrics["checkpoints"]):
-        return "best", best
-    return "final", metrics["checkpoints"]
+    kind, paths = ("best", best) if policy == "best" and len(best) == len(metrics["checkpoints"]) else ("final", None)
+    return kind, [str(inside(path, folder)) for path in (paths or metrics["checkpoints"])]
 
 
 def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
@@ -280,7 +287,7 @@ def _run(command: str, args) -> int:
             clock.tick()
         clock.say("done; process 0 evaluates the agents and writes the study")
         return 0
-    out.mkdir(parents=True, exist_ok=True)
+    lock_folder(out)
     check_settings(args, configs, out)
     clock = Clock(2 * len(algos) + len(names))
     classical = {}
@@ -294,7 +301,7 @@ def _run(command: str, args) -> int:
         metrics = train_algo(configs[algo], args, out / algo)
         seconds[algo] = train_seconds(metrics)
         clock.tick()
-        policies[algo], folders = chosen_checkpoints(metrics, args.policy)
+        policies[algo], folders = chosen_checkpoints(metrics, args.policy, out / algo)
         clock.say(f"evaluating {algo}'s {args.seeds} {policies[algo]} policies")
         learned[algo] = battery(f"evaluation_{policies[algo]}", folders, args, out / algo)
         clock.tick()

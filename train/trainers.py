@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import pathlib
+import shutil
 import time
 from typing import Any, NamedTuple
 
@@ -11,56 +13,24 @@ import jax
 import numpy as np
 
 from quadsim_jax import evaluation
-from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac
+from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac, snapshot
 from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.evaluation import figures
 from train import distributed, flags
-from train.cli import TrainingDiverged, UsageError, run_folder, run_main, write_json
-from train.run_log import RunLog, eval_summary
+from train.cli import (
+    TrainingDiverged,
+    UsageError,
+    claim_run_folder,
+    read_json,
+    relative,
+    run_folder,
+    run_main,
+    write_json,
+)
+from train.run_log import Progress, RunLog
 
 TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
-
-
-class Progress:
-    """Prints one line per evaluation: env steps of the planned total, steps/s, eval reward, elapsed, ETA."""
-
-    def __init__(self, algo: str, seeds: list[int], total_steps: int, log: RunLog, eval_episodes: int):
-        self.algo, self.seeds, self.total, self.log = algo, seeds, total_steps, log
-        self.eval_episodes = eval_episodes
-        consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
-        self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive and len(seeds) > 2 else ",".join(map(str, seeds))
-        self.start = time.perf_counter()
-        self.first: float | None = None
-        self.history: list[dict[str, Any]] = []
-        self.seed_histories: list[list[dict[str, Any]]] = [[] for _ in seeds]
-
-    def entry(self, entry: dict[str, Any]) -> None:
-        """Records and prints one history entry of `quadsim_jax.agents.driver.train` (values per seed)."""
-        self.history.append(entry)
-        for i, seed in enumerate(self.seeds):
-            self.seed_histories[i].append(_seed_entry(entry, i))
-            self.log.add(seed, self.seed_histories[i][-1])
-        self._print(entry["env_steps"], float(np.mean(entry["eval_rewards"])), entry["sps"])
-
-    def _print(self, steps: int, reward: float, sps: float) -> None:
-        now = time.perf_counter() - self.start
-        tag = f"  [{self.algo} seed {self.label}]"
-        if self.first is None:
-            self.first = now
-            print(
-                f"{tag} initial validation reward {reward:.3f} after {now:.1f} s; compiling the training step...",
-                flush=True,
-            )
-            return
-        steps = min(steps, self.total)
-        rate = steps / max(now - self.first, 1e-9)
-        left = (self.total - steps) / rate if rate > 0 else math.nan
-        print(
-            f"{tag} {steps:>10,d}/{self.total:,d} steps  {sps:>8,.0f} steps/s  validation reward {reward:8.3f}  "
-            f"elapsed {now:5.1f} s  ETA {left:4.0f} s",
-            flush=True,
-        )
 
 
 class SeedRun(NamedTuple):
@@ -74,12 +44,30 @@ class SeedRun(NamedTuple):
     diverged: int | None = None  # env steps by which the params turned non-finite (None: they stayed finite)
 
 
-def train_population(config: RunConfig, seeds: list[int], log: RunLog, initial: AgentParams | None = None):
-    """Every seed in one program: `quadsim_jax.agents.{ppo,sac,apg}.train`."""
-    progress = Progress(config.algo, seeds, config.trainer.total_steps, log, config.trainer.num_eval_envs)
-    start = time.perf_counter()
-    result = TRAINERS[config.algo].train(config, seeds, progress.entry, initial)
-    wall = time.perf_counter() - start
+def train_population(
+    config: RunConfig,
+    seeds: list[int],
+    log: RunLog,
+    initial: AgentParams | None = None,
+    snapshots: pathlib.Path | None = None,
+):
+    """Every seed in one program: `quadsim_jax.agents.{ppo,sac,apg}.train`, with a snapshot in `snapshots` after
+    every evaluation, from which a rerun of the same seeds and config goes on."""
+    devices = len(driver.local_devices(config.trainer.max_devices_per_host))
+    path = None if snapshots is None else snapshots / f"{_seeds_name(seeds)}.npz"
+    tag = {"config": config.to_dict(), "seeds": seeds, "devices": devices}
+    start = None
+    if path is not None and path.is_file():
+        try:
+            start = snapshot.load(path, tag)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+    replayed = len(start.history) if start is not None else 0
+    progress = Progress(config.algo, seeds, config.trainer.total_steps, log, config.trainer.num_eval_envs, replayed)
+    save = None if path is None else (lambda state: snapshot.save(path, state, tag))
+    begin = time.perf_counter()
+    result = TRAINERS[config.algo].train(config, seeds, progress.entry, initial, snapshot=save, start=start)
+    wall = time.perf_counter() - begin
     return [
         SeedRun(final, best, step, history, wall, diverged)
         for final, best, step, history, diverged in zip(
@@ -88,11 +76,11 @@ def train_population(config: RunConfig, seeds: list[int], log: RunLog, initial: 
     ]
 
 
-def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:
-    """Seed `i`'s view of a multi-seed history entry, with its evaluation summarised."""
-    out = {k: v[i] if isinstance(v, list) else v for k, v in entry.items()}
-    out["eval_mean"], out["eval_ci95"], out["eval_episodes"] = eval_summary(out.pop("eval_rewards"))
-    return out
+def _seeds_name(seeds: list[int]) -> str:
+    """A snapshot's file name for `seeds`: `seeds-<first>-<last>` when consecutive, else a digest of the list."""
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"seeds-{seeds[0]}-{seeds[-1]}"
+    return "seeds-" + hashlib.sha256(",".join(map(str, seeds)).encode()).hexdigest()[:16]
 
 
 def train_seeds(config: RunConfig, seeds: list[int], out: pathlib.Path, initial: AgentParams | None):
@@ -103,7 +91,7 @@ def train_seeds(config: RunConfig, seeds: list[int], out: pathlib.Path, initial:
     if not mine:
         runs = []
     else:
-        runs = train_population(config, mine, log, initial)
+        runs = train_population(config, mine, log, initial, out / SNAPSHOTS)
     process = distributed.process_index()
     gathered = distributed.gather([(seed, process, run) for seed, run in zip(mine, jax.device_get(runs))])
     if gathered is None:
@@ -118,11 +106,14 @@ def train_seeds(config: RunConfig, seeds: list[int], out: pathlib.Path, initial:
     return [by_seed[seed][1] for seed in seeds], [by_seed[seed][0] for seed in seeds]
 
 
+SNAPSHOTS = "snapshots"  # a run folder's training snapshots, removed once its results are written
+
+
 def start_run_folder(out: pathlib.Path, config: RunConfig, options: flags.RunOptions) -> None:
-    """On process 0: creates `out` and writes `config.json` (the run config) and `run.json` (its options, the
-    process count and the installed versions)."""
+    """On process 0: claims `out` (locked, refused if it holds a run unless overwriting or resuming it) and
+    writes `config.json` (the run config) and `run.json` (its options, the process count and the versions)."""
     if distributed.is_main():
-        out.mkdir(parents=True, exist_ok=True)
+        claim_run_folder(out, overwrite=options.overwrite, resume=options.resume == str(out))
         write_json(out / "config.json", config.to_dict())
         manifest = {**options.manifest(), "processes": distributed.process_count()}
         write_json(out / "run.json", manifest)
@@ -165,10 +156,12 @@ def train_and_evaluate(
         ):
             if params is None:
                 continue
-            folder = checkpoint.save(out / "checkpoint" / f"seed{seed}" / kind, int(step), params, config)
-            folders[kind].append(str(folder))
+            directory = out / "checkpoint" / f"seed{seed}" / kind
+            shutil.rmtree(directory, ignore_errors=True)  # a resumed run's earlier best: one step per folder
+            folder = checkpoint.save(directory, int(step), params, config)
+            folders[kind].append(relative(folder, out))
         if run.diverged is None:
-            saved = folders["final"][-1]
+            saved = out / folders["final"][-1]
             print(f"  [{algo} seed {seed}] trained in {run.wall_s:.1f} s (compilation included); {saved}")
     write_training_curve(algo, seeds, runs, episodes, out)
     diverged = {seed: run.diverged for seed, run in zip(seeds, runs) if run.diverged is not None}
@@ -189,7 +182,7 @@ def train_and_evaluate(
     }
     if paper_test:
         results = {
-            kind: evaluate_seeds(algo, kind, folders[kind], config.run.eval_episodes, out)
+            kind: evaluate_seeds(algo, kind, [out / f for f in folders[kind]], config.run.eval_episodes, out)
             for kind in folders
             if folders[kind]
         }
@@ -200,6 +193,7 @@ def train_and_evaluate(
             summary["robust_test"] = _summaries(results["final"]["robust"])
         write_figures(algo, seeds, results["final"]["paper"], results["final"]["per_seed"], out)
     write_json(out / "metrics.json", summary)
+    shutil.rmtree(out / SNAPSHOTS, ignore_errors=True)
     return summary
 
 
@@ -281,21 +275,18 @@ def main(command: str, argv: list[str]) -> int:
 
 def _main(command: str, argv: list[str]) -> int:
     args = flags.build_parser(command).parse_args(argv)
+    given = flags.given_flags(command, argv)
     with distributed.session(args):  # before anything starts JAX
-        return _run(command, args)
+        return _run(command, args, given)
 
 
-def _run(command: str, args) -> int:
+def _run(command: str, args, given: set[str]) -> int:
     config, options = flags.resolve(command, args, jax.local_device_count())
     initial = None
-    if options.resume is not None:
-        try:
-            resumed = checkpoint.load(options.resume)
-        except ValueError as error:
-            raise UsageError(f"--resume: {error}") from None
-        if resumed.algo != command:
-            raise UsageError(f"--resume must name a {command} checkpoint; {options.resume} holds a {resumed.algo} one")
-        initial = resumed.params
+    if options.resume is not None and (pathlib.Path(options.resume) / "run.json").is_file():
+        config, options = _continuing(command, config, options, given)
+    elif options.resume is not None:
+        initial = _initial_params(command, config, options.resume)
     out = pathlib.Path(distributed.broadcast(str(run_folder(options.out, command))))  # process 0's folder
     start_run_folder(out, config, options)
     flags.use_compilation_cache(options.compilation_cache)
@@ -303,3 +294,48 @@ def _run(command: str, args) -> int:
     if train_and_evaluate(config, out, initial) is not None:
         print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
     return 0
+
+
+def _continuing(command: str, config: RunConfig, options: flags.RunOptions, given: set[str]):
+    """`--resume RUN_FOLDER`: the config and options that continue that unfinished run in place, from its
+    snapshots; raises UsageError for a finished run, another algorithm, or flags that change its config."""
+    folder = pathlib.Path(options.resume).absolute()
+    if options.out is not None and pathlib.Path(options.out).absolute() != folder:
+        raise UsageError(f"--resume {folder} continues that run in place; drop --out or give the same folder")
+    if (folder / "metrics.json").is_file():
+        raise UsageError(f"--resume {folder} is a finished run; nothing to continue (--overwrite retrains it)")
+    try:
+        stored = RunConfig.from_dict(read_json(folder / "config.json"))
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"--resume {folder / 'config.json'}: {error}") from None
+    if stored.algo != command:
+        raise UsageError(
+            f"--resume {folder} holds a run of {stored.algo}; continue it with python -m train {stored.algo}"
+        )
+    new, old = config.to_dict(), stored.to_dict()
+    changed = sorted(
+        name
+        for section in ("trainer", "network", "env", "env_params", "run")
+        for name in {*new[section], *old[section]} & given
+        if new[section].get(name) != old[section].get(name)
+    )
+    if changed:
+        names = ", ".join("--" + name.replace("_", "-") for name in changed)
+        raise UsageError(f"--resume {folder} continues that run with its own config; {names} would change it")
+    return stored, options._replace(out=str(folder), resume=str(folder))
+
+
+def _initial_params(command: str, config: RunConfig, path: str) -> AgentParams:
+    """`--resume CHECKPOINT`: its params, to start every seed from; UsageError for another algorithm or network."""
+    try:
+        resumed = checkpoint.load(path)
+    except ValueError as error:
+        raise UsageError(f"--resume: {error}") from None
+    if resumed.algo != command:
+        raise UsageError(f"--resume must name a {command} checkpoint; {path} holds a {resumed.algo} one")
+    if resumed.config is not None and resumed.config.network != config.network:
+        raise UsageError(
+            f"--resume {path} holds networks of other settings ({resumed.config.network}) than this run's "
+            f"({config.network}); give the network flags it was trained with"
+        )
+    return resumed.params

@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
@@ -57,6 +58,17 @@ class Schedule(NamedTuple):
     def of(cls, config) -> Schedule:
         """The schedule of a `quadsim_jax.agents.configs` config."""
         return cls(config.num_epochs, config.updates_per_eval, config.steps_per_update, config.initial_steps)
+
+
+class Snapshot(NamedTuple):
+    """All `train` needs to go on after `epochs` epochs, as host arrays: a killed run resumes from one, to the bit."""
+
+    epochs: int
+    states: list[Any]  # the training states' leaves, each (devices, seeds, ...)
+    best: list[Any]  # the best-evaluated params' leaves, each (seeds, ...)
+    best_reward: list[float]
+    best_steps: list[int]
+    history: list[dict[str, Any]]
 
 
 class TrainResult(NamedTuple):
@@ -117,6 +129,16 @@ def policy_evaluator(make_policy: Callable, params: Callable[[Any], AgentParams]
     return evaluate
 
 
+def _restored(like: Any, leaves: list[Any], what: str) -> Any:
+    """`leaves` in the structure of `like`; raises ValueError unless their shapes and dtypes are `like`'s."""
+    expected = jax.tree.leaves(like)
+    shapes = [(np.shape(x), np.dtype(x.dtype)) for x in expected]
+    given = [(np.shape(x), np.dtype(x.dtype)) for x in leaves]
+    if shapes != given:
+        raise ValueError(f"the snapshot's {what} are not this run's ({len(given)} arrays, {len(shapes)} expected)")
+    return jax.tree.unflatten(jax.tree.structure(like), list(leaves))
+
+
 def make_train(make_trainer: Callable[[RunConfig, int], Trainer], config: RunConfig) -> Callable:
     """`train(key) -> (state, metrics per update)` of `make_trainer(config, 1)` on one device: jittable and
     vmappable over keys."""
@@ -141,12 +163,14 @@ def fit(
     seeds: Sequence[int] | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
     initial_params: AgentParams | None = None,
+    snapshot: Callable[[Snapshot], None] | None = None,
+    start: Snapshot | None = None,
 ) -> TrainResult:
     """`train` of `make_trainer(config, devices)` over the local devices, for `seeds` (default: the config's)."""
     devices = local_devices(config.trainer.max_devices_per_host)
     trainer = make_trainer(config, len(devices))
     seeds = config.run.seed_list if seeds is None else list(seeds)
-    return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params)
+    return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params, snapshot, start)
 
 
 def entry_points(algo: str, make_trainer: Callable[[RunConfig, int], Trainer]) -> tuple[Callable, Callable]:
@@ -167,13 +191,16 @@ def entry_points(algo: str, make_trainer: Callable[[RunConfig, int], Trainer]) -
         seeds: Sequence[int] | None = None,
         progress: Callable[[dict[str, Any]], None] | None = None,
         initial_params: AgentParams | None = None,
+        snapshot: Callable[[Snapshot], None] | None = None,
+        start: Snapshot | None = None,
     ) -> TrainResult:
-        return fit(make_trainer, config_of(config), seeds, progress, initial_params)
+        return fit(make_trainer, config_of(config), seeds, progress, initial_params, snapshot, start)
 
     make_train_.__doc__ = f"`train(key)` of {algo.upper()} on one device, jittable and vmappable over keys."
     train_.__doc__ = (
         f"{algo.upper()} for every seed of `seeds` (default: the config's) in one program over the local devices; "
-        "`progress(entry)` after each evaluation, `initial_params` (a checkpoint's) start every seed."
+        "`progress(entry)` after each evaluation, `initial_params` (a checkpoint's) start every seed, "
+        "`snapshot(Snapshot)` after each epoch's evaluation, and a `start` snapshot resumes a run."
     )
     return make_train_, train_
 
@@ -185,8 +212,14 @@ def train(
     devices: list[jax.Device],
     progress: Callable[[dict[str, Any]], None] | None = None,
     initial_params: AgentParams | None = None,
+    snapshot: Callable[[Snapshot], None] | None = None,
+    start: Snapshot | None = None,
 ) -> TrainResult:
     """Trains every seed at once over `devices`; `progress(entry)` after each evaluation.
+
+    `snapshot(Snapshot)` gets the run's whole state after each epoch's evaluation while every seed is finite;
+    `start` (such a snapshot, of the same trainer, seeds and devices) continues from it, to the bit as if never
+    stopped: its history is replayed to `progress` first. Raises ValueError for a snapshot of other arrays.
 
     `initial_params` (a checkpoint's params) starts every seed from those networks (resume, `trainer.init`). A seed
     whose params turn non-finite (a NaN or infinite loss) ends the run after that epoch, with `diverged` saying by
@@ -229,13 +262,13 @@ def train(
         leaves = [x for x in jax.tree.leaves(checkpoint_params(states)) if jnp.issubdtype(x.dtype, jnp.floating)]
         return jnp.all(jnp.stack([jnp.isfinite(x.reshape(x.shape[0], -1)).all(axis=1) for x in leaves]), axis=0)
 
-    start = time.perf_counter()
+    began = time.perf_counter()
     history: list[dict[str, Any]] = []
 
     def report(steps: int, rewards: jax.Array, metrics: dict[str, Any], sps: float) -> None:
         entry = {
             "env_steps": steps,
-            "wall_s": time.perf_counter() - start,
+            "wall_s": time.perf_counter() - began,
             "eval_rewards": jax.device_get(rewards).tolist(),
             "sps": sps,
             **{f"training/{k}": jax.device_get(v).mean(axis=0).tolist() for k, v in metrics.items()},
@@ -263,10 +296,22 @@ def train(
                 best_reward[i], best_params[i], best_steps[i] = float(means[i]), current[i], steps
 
     steps_per_epoch = schedule.updates_per_eval * schedule.steps_per_update
-    rewards = evaluate(states)
-    report(schedule.initial_steps, rewards, {}, math.nan)
-    keep_best(schedule.initial_steps, rewards)
-    for epoch_index in range(schedule.num_epochs):
+    first_epoch = 0
+    if start is None:
+        rewards = evaluate(states)
+        report(schedule.initial_steps, rewards, {}, math.nan)
+        keep_best(schedule.initial_steps, rewards)
+    else:
+        states = _restored(states, start.states, "training states")
+        first_epoch = start.epochs
+        best_reward[:], best_steps[:] = list(start.best_reward), list(start.best_steps)
+        stacked = _restored(jax.device_get(checkpoint_params(states)), start.best, "best params")
+        best_params[:] = [jax.tree.map(operator.itemgetter(i), stacked) for i in range(len(seeds))]
+        for entry in start.history:
+            history.append(entry)
+            if progress is not None:
+                progress(entry)
+    for epoch_index in range(first_epoch, schedule.num_epochs):
         tic = time.perf_counter()
         states, metrics = epoch(states)
         rewards = jax.block_until_ready(evaluate(states))
@@ -278,5 +323,11 @@ def train(
         keep_best(steps, rewards)
         if any(step is not None for step in diverged):  # a non-finite seed ends the run: nothing more to learn
             break
+        if snapshot is not None and all(b is not None for b in best_params):
+            best = jax.tree.map(lambda *rows: np.stack(rows), *best_params)
+            leaves = jax.tree.leaves(jax.device_get(states))
+            snapshot(
+                Snapshot(epoch_index + 1, leaves, jax.tree.leaves(best), best_reward[:], best_steps[:], history[:])
+            )
     params = learned(states)
     return TrainResult(params, best_params, best_steps, history, diverged)

@@ -75,12 +75,13 @@ def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
     assert not out.exists()
 
 
-def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one():
+def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one(tmp_path):
     metrics = {"checkpoints": ["f0", "f1"], "best_checkpoints": ["b0", "b1"]}
-    assert study.chosen_checkpoints(metrics, "best") == ("best", ["b0", "b1"])
-    assert study.chosen_checkpoints(metrics, "final") == ("final", ["f0", "f1"])
-    none_kept = {"checkpoints": ["f0", "f1"], "best_checkpoints": []}  # e.g. a run whose evaluations all failed
-    assert study.chosen_checkpoints(none_kept, "best") == ("final", ["f0", "f1"])
+    run = tmp_path / "ppo"
+    assert study.chosen_checkpoints(metrics, "best", run) == ("best", [str(run / "b0"), str(run / "b1")])
+    assert study.chosen_checkpoints(metrics, "final", run) == ("final", [str(run / "f0"), str(run / "f1")])
+    none_kept = {"checkpoints": ["f0", "/elsewhere/f1"], "best_checkpoints": []}  # evaluations all failed
+    assert study.chosen_checkpoints(none_kept, "best", run) == ("final", [str(run / "f0"), "/elsewhere/f1"])
 
 
 def _lqr_phi_step_response(dt: float = 0.02, steps: int = 250) -> tuple[float, float]:

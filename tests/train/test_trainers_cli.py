@@ -84,8 +84,10 @@ def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
         "nonlinear-deterministic",
         "nonlinear-stochastic",
     }
-    assert checkpoint.load(metrics["checkpoints"][0]).config.to_dict() == config
-    policy = checkpoint.load_policy(metrics["checkpoints"][0])
+    assert not pathlib.Path(metrics["checkpoints"][0]).is_absolute()  # a copied or moved folder still works
+    assert not (out / "snapshots").exists()  # removed once the results are written
+    assert checkpoint.load(out / metrics["checkpoints"][0]).config.to_dict() == config
+    policy = checkpoint.load_policy(out / metrics["checkpoints"][0])
     trajectory, _ = jax.jit(lambda k: rollout(make_paper_eval(), policy, k))(jax.random.PRNGKey(0))
     rewards = np.asarray(trajectory.reward)
     terminated = np.asarray(trajectory.terminated)
@@ -146,7 +148,7 @@ def test_cli_end_to_end_tiny_budget(tmp_path, algo):
     _check_run_folder(out, algo, BUDGETS[algo])
     if algo == "ppo":  # the library, given the run's config.json, trains the very same policy
         config = RunConfig.from_dict(json.loads((out / "config.json").read_text()))
-        final = checkpoint.load(json.loads((out / "metrics.json").read_text())["checkpoints"][0]).params
+        final = checkpoint.load(out / json.loads((out / "metrics.json").read_text())["checkpoints"][0]).params
         library = ppo.train(config).params[0]
         for a, b in zip(jax.tree.leaves(final), jax.tree.leaves(library), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -167,8 +169,9 @@ def test_resume_from_checkpoint_and_seeds(tmp_path):
     half = stats.t.ppf(0.975, 1) * np.std(values, ddof=1) / np.sqrt(2)
     assert summary["ci95"] == pytest.approx(half, rel=1e-6)
     second = tmp_path / "second"
-    assert trainers.main("ppo", budget + ["--out", str(second), "--resume", metrics["checkpoints"][0]]) == 0
-    assert json.loads((second / "run.json").read_text())["resume"] == metrics["checkpoints"][0]
+    start = str(first / metrics["checkpoints"][0])
+    assert trainers.main("ppo", budget + ["--out", str(second), "--resume", start]) == 0
+    assert json.loads((second / "run.json").read_text())["resume"] == start
 
 
 def test_help_lists_hyperparameters_and_env_settings(capsys):

@@ -1,0 +1,127 @@
+"""Run folders that never give a wrong answer: one writer, no silent reruns, a killed run resumes to the bit."""
+
+import json
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from quadsim_jax.agents import checkpoint
+from train import trainers
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 * 16 * 40), "--t-end", "1.0"]
+APG += ["--hidden-layer-sizes", "8", "8", "--eval-episodes", "0", "--num-eval-envs", "16"]
+
+
+def _train(argv: list[str], **kwargs) -> subprocess.CompletedProcess:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    return subprocess.run(
+        [sys.executable, "-m", "train", *argv], cwd=REPO, env=env, capture_output=True, text=True, timeout=600, **kwargs
+    )
+
+
+def _final_params(out: pathlib.Path):
+    metrics = json.loads((out / "metrics.json").read_text())
+    return checkpoint.load(out / metrics["checkpoints"][0]).params
+
+
+def test_a_rerun_into_a_run_folder_is_refused_unless_asked_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.json").write_text("{}")
+    (out / "metrics.json").write_text("{}")
+    assert trainers.main("ppo", ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds a finished run; --overwrite replaces it" in err
+    (out / "metrics.json").unlink()
+    assert trainers.main("apg", ["--out", str(out), "--resume", str(out)]) == 2
+    assert "config.json" in capsys.readouterr().err  # an unfinished run without its config cannot go on
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    assert trainers.main("ppo", ["--out", str(other), "--overwrite"]) == 2
+    assert "holds files that are not a run" in capsys.readouterr().err
+    assert (other / "notes.txt").read_text() == "mine"
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    assert trainers.main("ppo", ["--out", str(afile)]) == 2
+    assert f"--out {afile} is a file" in capsys.readouterr().err
+
+
+def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
+    out = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"from train import cli; cli.lock_folder(__import__('pathlib').Path({str(out)!r})); "
+         "print('locked', flush=True); __import__('time').sleep(120)"],
+        cwd=REPO, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        result = _train(["apg", *APG, "--out", str(out)])
+        assert result.returncode == 2, result.stderr[-2000:]
+        assert result.stderr.strip().splitlines()[-1].endswith(f"is being written by process {holder.pid}; wait for "
+                                                               "it or give another --out")  # fmt: skip
+        assert not (out / "config.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert _train(["apg", *APG, "--num-timesteps", "512", "--out", str(out)]).returncode == 0  # the kernel freed it
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_never_killed(tmp_path):
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    argv = ["apg", *APG, "--num-evals", "5", "--compilation-cache", ""]
+    assert _train([*argv, "--out", str(whole)]).returncode == 0
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "train", *argv, "--out", str(killed)],
+        cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not list((killed / "snapshots").glob("*.npz")) and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (killed / "metrics.json").exists(), "killed before it finished"
+    snapshot_file = next((killed / "snapshots").glob("*.npz"))
+    assert trainers.main("apg", ["--out", str(killed)]) == 2  # refused: an unfinished run, not silently redone
+    resumed = _train([argv[0], "--resume", str(killed), "--compilation-cache", ""])
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resumed from the snapshot at" in resumed.stdout
+    assert not snapshot_file.exists()
+    for a, b in zip(jax.tree.leaves(_final_params(whole)), jax.tree.leaves(_final_params(killed)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    changed = _train([argv[0], "--resume", str(killed), "--learning-rate", "0.5"])
+    assert changed.returncode == 2 and "is a finished run" in changed.stderr
+    moved = tmp_path / "moved"
+    shutil.move(killed, moved)  # paths inside a run folder are relative: a moved folder still loads
+    for a, b in zip(jax.tree.leaves(_final_params(whole)), jax.tree.leaves(_final_params(moved)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert _train([argv[0], *APG, "--out", str(moved), "--overwrite", "--num-timesteps", "512"]).returncode == 0
+    assert json.loads((moved / "config.json").read_text())["trainer"]["num_timesteps"] == 512
+    assert len(list((moved / "checkpoint" / "seed0" / "final").iterdir())) == 1  # the old run's step is gone
+
+
+def test_resume_refuses_flags_that_would_change_the_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.json").write_text("{}")
+    from quadsim_jax.agents.configs import RunConfig
+
+    (out / "config.json").write_text(json.dumps(RunConfig.default("apg").to_dict()))
+    assert trainers.main("apg", ["--resume", str(out), "--learning-rate", "0.5", "--seed", "3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--learning-rate, --seed would change it" in err
+    assert trainers.main("ppo", ["--resume", str(out)]) == 2
+    assert "holds a run of apg; continue it with python -m train apg" in capsys.readouterr().err
+    assert trainers.main("apg", ["--resume", str(out), "--out", str(tmp_path / "elsewhere")]) == 2
+    assert "continues that run in place" in capsys.readouterr().err
