@@ -28,7 +28,11 @@ class UsageError(ValueError):
     """A user mistake: reported as one line on stderr, exit status 2, nothing written."""
 
 
-class TrainingDiverged(RuntimeError):
+class RunFailed(RuntimeError):
+    """A run that cannot go on (a peer process lost, a start-up that timed out): one line on stderr, exit status 1."""
+
+
+class TrainingDiverged(RunFailed):
     """A training whose params turned non-finite: reported as one line on stderr, exit status 1."""
 
 
@@ -51,14 +55,14 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def run_main(main, argv: list[str]) -> int:
-    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `TrainingDiverged` one
-    line and exit status 1; the folders it locked are released when it returns."""
+    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `RunFailed` one line and
+    exit status 1; the folders it locked are released when it returns."""
     try:
         return int(main(argv) or 0)
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except TrainingDiverged as error:
+    except RunFailed as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     finally:

@@ -14,6 +14,12 @@ any picklable result (no padding to a common shape) and waits as long as asked (
 crosses processes, so on CPU the cross-process collectives (gloo by default) are switched off before
 initialising: with gloo on, XLA:CPU routes even the in-process gradient averages of PPO's and APG's devices through it
 (30 times slower per all-reduce, measured here).
+
+Failures are bounded and said in one line (`RunFailed`, exit status 1). Start-up: before JAX's service starts, the
+processes meet on the coordinator's port (`rendezvous`), and one that is missing after `--startup-timeout` seconds
+is named (JAX's own start-up would abort the process after 5 minutes with a C++ stack trace). A process that dies
+later: JAX's recoverable mode keeps process 0 running, whose `gather` sees the peer gone and says so; every
+process's seeds are in its run folder's snapshots, so the same command with `--resume` goes on from them.
 """
 
 from __future__ import annotations
@@ -24,15 +30,19 @@ import functools
 import itertools
 import os
 import pickle
+import socket
+import time
 from collections.abc import Iterator
 from typing import Any
 
 import jax
 import numpy as np
 
-from train.cli import UsageError
+from train.cli import RunFailed, UsageError
 
 WAIT_S = 7 * 24 * 3600  # how long a process waits for another's results, and at exit for the others
+STARTUP_TIMEOUT_S = 60  # default of --startup-timeout
+POLL_S = 5  # how often process 0, waiting for a result, checks that its sender still runs
 CHUNK_BYTES = 1 << 20  # one key-value entry at most: gRPC limits a message's size
 PREFIX = "quadsim_jax/train"
 _calls = itertools.count()
@@ -51,6 +61,13 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="process 0's address (a free port)")
     group.add_argument("--num-processes", type=int, default=None, metavar="P", help="processes in the run")
     group.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0 to P - 1")
+    group.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=STARTUP_TIMEOUT_S,
+        metavar="S",
+        help="seconds the processes wait for each other to start before giving up, naming the missing ones",
+    )
 
 
 def initialize(args: argparse.Namespace) -> None:
@@ -74,10 +91,89 @@ def initialize(args: argparse.Namespace) -> None:
         jax.config.update("jax_cpu_collectives_implementation", None)
     if not os.environ.get("JAX_ENABLE_PREEMPTION_SERVICE"):  # it takes SIGTERM as a notice for sync points
         jax.config.update("jax_enable_preemption_service", False)  # no one here polls: SIGTERM would do nothing
+    if not os.environ.get("JAX_ENABLE_RECOVERABILITY"):  # a dead peer must not abort the others
+        jax.config.update("jax_enable_recoverability", True)
+    timeout = args.startup_timeout
+    if not 0 < timeout <= WAIT_S:
+        raise UsageError(f"--startup-timeout must be in (0, {WAIT_S}] seconds; got {timeout}")
+    address = args.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+    if address and args.num_processes is not None and args.process_id is not None and args.num_processes > 1:
+        rendezvous(address, args.num_processes, args.process_id, timeout)
     try:
-        jax.distributed.initialize(**given, shutdown_timeout_seconds=WAIT_S)
+        jax.distributed.initialize(
+            **given, initialization_timeout=max(int(timeout), 1), shutdown_timeout_seconds=WAIT_S
+        )
     except (TypeError, ValueError) as error:
         raise UsageError(f"jax.distributed: {error} (--coordinator, --num-processes, --process-id)") from None
+
+
+def rendezvous(address: str, count: int, index: int, timeout: float) -> None:
+    """Every process of the run meets process 0 on `address` (its port, before JAX's service takes it) within
+    `timeout` seconds; raises RunFailed naming the address and the processes missing, UsageError for a bad address.
+    """
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--coordinator must be HOST:PORT with a port in 1..65535; got {address!r}")
+    deadline = time.monotonic() + timeout
+    if index == 0:
+        _meet_as_coordinator(address, int(port), count, deadline, timeout)
+    else:
+        _meet_as_peer(address, host.strip("[]"), int(port), count, index, deadline, timeout)
+
+
+def _meet_as_coordinator(address: str, port: int, count: int, deadline: float, timeout: float) -> None:
+    try:
+        server = socket.create_server(("", port))
+    except OSError as error:
+        raise UsageError(f"--coordinator {address}: port {port} cannot be used here ({error.strerror})") from None
+    peers: dict[int, socket.socket] = {}
+    with server:
+        while len(peers) < count - 1 and (left := deadline - time.monotonic()) > 0:
+            server.settimeout(left)
+            try:
+                connection, _ = server.accept()
+                connection.settimeout(max(deadline - time.monotonic(), 0.1))
+                hello = connection.recv(64).decode(errors="replace").split()
+            except OSError:
+                continue
+            if len(hello) == 3 and hello[0] == "quadsim" and hello[2] == str(count) and hello[1].isdigit():
+                peers[int(hello[1])] = connection
+            else:
+                connection.close()
+        reply = b"go\n" if len(peers) == count - 1 else b"fail\n"
+        for connection in peers.values():
+            with contextlib.suppress(OSError):
+                connection.sendall(reply)
+            connection.close()
+    missing = sorted(set(range(1, count)) - set(peers))
+    if missing:
+        raise RunFailed(
+            f"--coordinator {address}: process(es) {', '.join(map(str, missing))} of {count} did not start within "
+            f"{timeout:g} s (--startup-timeout); start every process with its --process-id"
+        )
+
+
+def _meet_as_peer(address: str, host: str, port: int, count: int, index: int, deadline: float, timeout: float):
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            with socket.create_connection((host, port), timeout=min(left, 2.0)) as connection:
+                connection.sendall(f"quadsim {index} {count}\n".encode())
+                connection.settimeout(max(deadline - time.monotonic(), 0.1))
+                reply = connection.recv(16)
+        except (TimeoutError, ConnectionRefusedError):
+            time.sleep(0.2)
+            continue
+        except OSError as error:
+            raise RunFailed(f"--coordinator {address} cannot be reached from process {index}: {error}") from None
+        if reply.strip() == b"go":
+            return
+        raise RunFailed(
+            f"--coordinator {address}: process 0 gave up waiting for the other processes (--startup-timeout)"
+        )
+    raise RunFailed(
+        f"--coordinator {address}: process 0 did not answer process {index} within {timeout:g} s "
+        "(--startup-timeout); is it started, and is the address process 0's?"
+    )
 
 
 @contextlib.contextmanager
@@ -109,8 +205,17 @@ def session(args: argparse.Namespace) -> Iterator[None]:
     try:
         yield
     finally:
+        if state.process_id == 0:  # the service lives in process 0: it stays until the others have left
+            _wait_for_peers_to_leave(state.client, state.num_processes, time.monotonic() + 60)
         jax.process_count, jax.process_index, jax.device_count, jax.devices, jax.pmap = saved
         _process = None
+
+
+def _wait_for_peers_to_leave(client, count: int, deadline: float) -> None:
+    """Waits until no other process is connected (recoverable mode skips JAX's own shutdown barrier), or until
+    `deadline`."""
+    while time.monotonic() < deadline and set(client.get_live_nodes(list(range(count)))) - {0}:
+        time.sleep(0.1)
 
 
 def _local_pmap(pmap, devices: list):
@@ -180,7 +285,7 @@ def gather(value: Any) -> list[Any] | None:
         return None
     values = [value]
     for process in range(1, process_count()):
-        values.append(pickle.loads(_take(client, f"{key}/{process}")))
+        values.append(pickle.loads(_take(client, f"{key}/{process}", process)))
     return values
 
 
@@ -214,8 +319,29 @@ def _get(client, key: str) -> bytes:
     return b"".join(client.blocking_key_value_get_bytes(f"{key}/{i}", WAIT_S * 1000) for i in range(count))
 
 
-def _take(client, key: str) -> bytes:
-    """`_get`, then the entries are deleted (only process 0 reads a gathered value)."""
+def _has(client, key: str) -> bool:
+    try:
+        client.key_value_try_get_bytes(key)
+        return True
+    except Exception:  # noqa: BLE001 - jax raises its runtime error for a missing key
+        return False
+
+
+def _take(client, key: str, sender: int) -> bytes:
+    """`_get` of `sender`'s value, then the entries are deleted (only process 0 reads a gathered value); raises
+    RunFailed if the sender stops before it has sent it."""
+    while True:
+        try:
+            client.blocking_key_value_get_bytes(f"{key}/chunks", POLL_S * 1000)
+            break
+        except Exception:  # noqa: BLE001 - jax raises its runtime error on a timeout
+            if sender in client.get_live_nodes(list(range(process_count()))) or _has(client, f"{key}/chunks"):
+                continue
+            raise RunFailed(
+                f"process {sender} of {process_count()} stopped before sending its results; the seeds every process "
+                "finished are in its run folder's snapshots: start the same processes again with --resume <run "
+                "folder> (a study: the same command) to go on from them"
+            ) from None
     data = _get(client, key)
     client.key_value_delete(f"{key}/chunks")
     for i in range(-(-len(data) // CHUNK_BYTES) or 1):

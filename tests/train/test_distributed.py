@@ -7,6 +7,7 @@ import pathlib
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -102,3 +103,48 @@ def test_the_flags_are_in_the_help_and_bad_ones_exit_2(capsys):
     assert trainers.main("ppo", ["--num-processes", "2", "--process-id", "2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--process-id" in err
+
+
+def _start(argv: list[str], index: int, log: pathlib.Path) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_FLAGS", "JAX_"))}
+    env["JAX_PLATFORMS"] = "cpu"
+    with open(log, "w") as f:
+        return subprocess.Popen(
+            [sys.executable, "-m", "train", *argv, "--process-id", str(index)],
+            cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("index, says", [(0, "process(es) 1 of 2 did not start within 3 s"), (1, "process 0 did not")])
+def test_a_missing_process_is_named_in_one_line_within_the_startup_timeout(tmp_path, index, says):
+    address = f"127.0.0.1:{_free_port()}"
+    argv = ["apg", "--coordinator", address, "--num-processes", "2", "--startup-timeout", "3"]
+    process = _start([*argv, "--out", str(tmp_path / "run")], index, tmp_path / "log")
+    assert process.wait(timeout=120) == 1
+    lines = (tmp_path / "log").read_text().strip().splitlines()
+    assert lines[-1].startswith(f"error: --coordinator {address}: ") and says in lines[-1], lines[-5:]
+    assert not any("Check failure stack trace" in line for line in lines)
+
+
+@pytest.mark.slow
+def test_a_dead_peer_is_reported_in_one_line_and_a_rerun_resumes_every_seed(tmp_path):
+    out = tmp_path / "run"
+    argv = ["ppo", *PPO.replace("--num-evals 2", "--num-evals 4").split(), "--seeds", "2", "--out", str(out)]
+    argv += ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--compilation-cache", ""]
+    logs = [tmp_path / f"process{i}.log" for i in range(2)]
+    processes = [_start(argv, i, log) for i, log in enumerate(logs)]
+    peer = out / "snapshots" / "seeds-1-1.npz"  # process 1's seed, after its first epoch
+    deadline = time.monotonic() + 600
+    while not peer.exists() and processes[1].poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    processes[1].kill()
+    assert processes[0].wait(timeout=600) == 1, logs[0].read_text()[-3000:]
+    last = logs[0].read_text().strip().splitlines()[-1]
+    assert last.startswith("error: process 1 of 2 stopped before sending its results"), last
+    assert (out / "snapshots" / "seeds-0-0.npz").exists() and peer.exists()  # every seed kept
+    argv[argv.index("--coordinator") + 1] = f"127.0.0.1:{_free_port()}"
+    again = [_start([*argv, "--resume", str(out)], i, tmp_path / f"again{i}.log") for i in range(2)]
+    assert [p.wait(timeout=600) for p in again] == [0, 0], (tmp_path / "again0.log").read_text()[-3000:]
+    assert "resumed from the snapshot at" in (tmp_path / "again0.log").read_text()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["checkpoints"]) == 2 and metrics["train_process"] == [0, 1]
