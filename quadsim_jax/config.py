@@ -290,6 +290,17 @@ def make_params(**overrides: Any) -> EnvParams:
     return params
 
 
+def check_param_shapes(params: Any) -> None:
+    """Raises ValueError naming the first field of `params` (one env's `EnvParams`, checked at trace time under
+    jit and vmap) whose shape is not its own, or TypeError if `params` is not an `EnvParams`."""
+    if not isinstance(params, EnvParams):
+        raise TypeError(f"params must be an EnvParams (quadsim_jax.make_params); got {type(params).__name__}")
+    for name in PARAM_DEFAULTS:
+        shape, expected = np.shape(getattr(params, name)), _PARAM_SHAPES.get(name, ())
+        if shape != expected:
+            raise ValueError(f"params.{name} must have shape {expected} for one env; got {shape}")
+
+
 def check_compatible(config: EnvConfig, params: EnvParams) -> None:
     """Conditions across `EnvConfig` and `EnvParams`: the weakest randomised motors must still hover and act."""
     r = config.motor_randomization

@@ -10,7 +10,15 @@ import numpy as np
 from flax import struct
 
 from quadsim_jax import dynamics, noise
-from quadsim_jax.config import ANGLE_INDEX, PARAM_DEFAULTS, EnvConfig, EnvParams, check_compatible, make_params
+from quadsim_jax.config import (
+    ANGLE_INDEX,
+    PARAM_DEFAULTS,
+    EnvConfig,
+    EnvParams,
+    check_compatible,
+    check_param_shapes,
+    make_params,
+)
 from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
 
 OBS_SIZE = 6
@@ -290,6 +298,8 @@ class QuadSimEnv:
     def _draw_params(self, key, params):
         """`params` randomised as configured (the env's where None); None if neither given nor randomised."""
         cfg = self.config
+        if params is not None:
+            check_param_shapes(params)
         if not cfg.randomizes_params:
             return params
         params = self._or_own(params)

@@ -12,6 +12,7 @@ import numpy as np
 from flax import struct
 from jax.sharding import Mesh, PartitionSpec
 
+from quadsim_jax import memory
 from quadsim_jax.env import EnvState, QuadSimEnv
 
 PolicyState = Any
@@ -114,6 +115,7 @@ def batched_rollout(
     `chunk_size` at a time (`lax.map`), each chunk's whole rollout before the next ("auto": `CPU_CHUNK_SIZE`
     on a CPU, no chunks elsewhere; None: no chunks). Same results either way, to float rounding.
     """
+    _check_batch(env, num_envs, num_steps, recorded=True)
     return _over_envs(lambda k: rollout(env, policy, k, num_steps), key, num_envs, chunk_size)
 
 
@@ -128,6 +130,7 @@ def batched_returns(
 ) -> tuple[jax.Array, EnvState]:
     """(num_envs,) total rewards (up to each env's first termination) and final states, without recording
     the history: `batched_rollout`'s envs, devices and chunks, for evaluation and throughput."""
+    _check_batch(env, num_envs, num_steps, recorded=False)
 
     def one(k):
         num = env.config.episode_steps if num_steps is None else num_steps
@@ -145,6 +148,21 @@ def batched_returns(
         return total, final
 
     return _over_envs(one, key, num_envs, chunk_size)
+
+
+def _check_batch(env: QuadSimEnv, num_envs: Any, num_steps: Any, recorded: bool) -> None:
+    """Raises ValueError (at trace time) for a batch size or episode length that is not a positive int, or a
+    batch whose states (and, `recorded`, histories) cannot fit in memory."""
+    for name, value in (("num_envs", num_envs), ("num_steps", num_steps)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+            raise ValueError(f"{name} must be a positive int{' or None' if name == 'num_steps' else ''}; got {value!r}")
+    key = jax.random.PRNGKey(0)
+    per_env = memory.tree_bytes(jax.eval_shape(env.reset, key))  # the final states
+    if recorded:  # and each step's record (half a one-step trajectory's first and last)
+        one_step = jax.eval_shape(lambda k: rollout(env, stateless(lambda obs: jnp.zeros(3)), k, 1)[0], key)
+        steps = env.config.episode_steps if num_steps is None else int(num_steps)
+        per_env += steps * memory.tree_bytes(one_step) // 2
+    memory.check_fits(int(num_envs) * per_env, f"a batch of {num_envs:,d} envs", "run fewer envs per call")
 
 
 def _over_envs(one: Callable[[jax.Array], Any], key: jax.Array, num_envs: int, chunk_size) -> Any:

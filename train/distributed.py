@@ -263,6 +263,11 @@ def share(seeds: list[int]) -> list[int]:
     return seeds[process_index() :: process_count()]
 
 
+def share_size(seeds: int) -> int:
+    """How many of `seeds` seeds this process trains (without listing them)."""
+    return len(range(seeds)[process_index() :: process_count()])
+
+
 def describe(seeds: list[int]) -> str:
     """`''`, or `' (process I of P: seeds ...)'` in a multi-process run."""
     if process_count() == 1:

@@ -122,7 +122,9 @@ def run_config(algo: str, args, train_args: list[str]) -> RunConfig:
     config = flags.run_config(algo, flags.build_parser(algo).parse_args(train_args))
     config = config.replace(run={"seed": args.seed, "seeds": args.seeds})
     try:
-        return config.validate(jax.local_device_count())
+        config = config.validate(jax.local_device_count())
+        driver.check_memory(config, distributed.share_size(config.run.seeds))
+        return config
     except (TypeError, ValueError) as error:
         raise UsageError(f"--train-args {algo}: {error}") from None
 
@@ -265,16 +267,21 @@ def _run(command: str, args) -> int:
         raise UsageError(f"--algos must be among {', '.join(ALGORITHMS)}; got {args.algos!r}")
     if any(c not in CONTROLLERS for c in controllers):
         raise UsageError(f"--controllers must be among {', '.join(CONTROLLERS)}; got {args.controllers!r}")
+    if not algos and not controllers:
+        raise UsageError("nothing to study: --algos and --controllers select none")
     if args.seeds < 2 or args.episodes < 2:
         raise UsageError(
             f"--seeds and --episodes must be at least 2 for an interval; got {args.seeds}, {args.episodes}"
         )
     train_args: dict[str, list[str]] = {a: [] for a in algos}
     for item in args.train_args:
-        algo, _, text = item.partition("=")
-        if algo not in train_args:
+        algo, equals, text = item.partition("=")
+        if algo not in train_args or not equals:
             raise UsageError(f"--train-args must be ALGO=FLAGS with ALGO among {', '.join(algos)}; got {item!r}")
-        train_args[algo] += shlex.split(text)
+        try:
+            train_args[algo] += shlex.split(text)
+        except ValueError as error:
+            raise UsageError(f"--train-args {item!r}: {error}") from None
     configs = {algo: run_config(algo, args, train_args[algo]) for algo in algos}  # bad flags fail before training
     flags.use_compilation_cache(args.compilation_cache)
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder

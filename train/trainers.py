@@ -287,6 +287,10 @@ def _run(command: str, args, given: set[str]) -> int:
         config, options = _continuing(command, config, options, given)
     elif options.resume is not None:
         initial = _initial_params(command, config, options.resume)
+    try:
+        driver.check_memory(config, distributed.share_size(config.run.seeds))
+    except ValueError as error:
+        raise UsageError(str(error)) from None
     out = pathlib.Path(distributed.broadcast(str(run_folder(options.out, command))))  # process 0's folder
     start_run_folder(out, config, options)
     flags.use_compilation_cache(options.compilation_cache)

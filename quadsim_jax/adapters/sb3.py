@@ -74,10 +74,14 @@ class QuadSimVecEnv(VecEnv):
     def reset(self) -> VecEnvObs:
         """Fresh episodes for every env, seeded by the last `seed()` call and shaped by the last `set_options()`
         (`reference`, `initial_state`: the same keys for every env), both then forgotten."""
-        options = [check_options(o, EPISODE_OPTIONS) for o in self._options]
-        keys = {tuple(sorted(o)) for o in options}
-        if len(keys) > 1:
-            raise ValueError(f"set_options must give every env the same keys; got {sorted(keys)}")
+        try:
+            options = [check_options(o, EPISODE_OPTIONS) for o in self._options]
+            keys = {tuple(sorted(o)) for o in options}
+            if len(keys) > 1:
+                raise ValueError(f"set_options must give every env the same keys; got {sorted(keys)}")
+        except (TypeError, ValueError):
+            self._reset_options()  # refused once: the next reset starts from no options
+            raise
         stacked = {key: np.stack([np.asarray(o[key]) for o in options]) for key in keys.pop()}
         episode = episode_env(self.env, stacked, self.num_envs)
         drawn = iter(draw_seeds(np.random.default_rng(np.random.randint(2**31)), self.num_envs))
@@ -142,13 +146,10 @@ class QuadSimVecEnv(VecEnv):
         raise AttributeError(f"{attr_name!r} is neither an EnvState field nor one of {sorted(self._shared)}")
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Sets a shared setting; all envs share it, so `indices` must cover every env."""
-        if attr_name not in self._shared or attr_name in ("config", "params"):
-            allowed = "render_mode, observation_space, action_space"
-            raise AttributeError(f"only {allowed} can be set; got {attr_name!r}")
-        if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
-            raise ValueError(f"{attr_name} is shared by every env, so indices must cover all {self.num_envs}")
-        self._shared[attr_name] = value
+        """Refuses: the settings are fixed when the env is made (make another) and the state moves by `step`."""
+        if attr_name in self._shared:
+            raise AttributeError(f"{attr_name} is read-only: the envs' settings are fixed when made; make another env")
+        raise AttributeError(f"{attr_name!r} cannot be set: an EnvState field moves by step and reset only")
 
     ENV_METHODS = ("get_wrapper_attr", "has_wrapper_attr", "set_wrapper_attr", "render")
 

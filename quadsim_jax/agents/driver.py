@@ -18,12 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
+from quadsim_jax import _brax_compat, memory  # noqa: F401  (_brax_compat: imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
 from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
-from quadsim_jax.env import make
+from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, make
 from quadsim_jax.rollout import rollout, stateless
 
 # isort: split
@@ -93,6 +93,27 @@ def training_envs(config: RunConfig) -> tuple[BraxQuadSimEnv, BraxQuadSimEnv]:
     settings = config.env_settings()
     validation = {**settings, "reference_mode": "random", "random_initial_attitude": True}
     return BraxQuadSimEnv(make(**settings)), BraxQuadSimEnv(make(**{**validation, "terminate_on_soft_limit": True}))
+
+
+def memory_needed(config: RunConfig, seeds: int) -> int:
+    """A lower bound of the bytes training `seeds` seeds of `config` holds at once: every seed's training and
+    validation env states, one update's transitions (PPO's rollouts, APG's differentiated horizon) and SAC's
+    replay buffer."""
+    state = memory.tree_bytes(jax.eval_shape(make(**config.env_settings()).reset, jax.random.PRNGKey(0)))
+    transition = 4 * (2 * OBS_SIZE + ACTION_SIZE + 2)  # observation, next observation, action, reward, discount
+    trainer = config.trainer
+    per_seed = (trainer.num_envs + trainer.num_eval_envs) * state + trainer.steps_per_update * transition
+    per_seed += getattr(trainer, "replay_capacity", 0) * transition
+    return seeds * per_seed
+
+
+def check_memory(config: RunConfig, seeds: int) -> None:
+    """Raises ValueError, before anything is allocated, if training `seeds` seeds of `config` cannot fit here."""
+    memory.check_fits(
+        memory_needed(config, seeds),
+        f"training {seeds:,d} seed(s) of {config.trainer.num_envs:,d} envs",
+        "train fewer seeds at once (or over processes: --num-processes) or fewer envs",
+    )
 
 
 def setup(config: RunConfig, devices: int):
@@ -168,8 +189,9 @@ def fit(
 ) -> TrainResult:
     """`train` of `make_trainer(config, devices)` over the local devices, for `seeds` (default: the config's)."""
     devices = local_devices(config.trainer.max_devices_per_host)
-    trainer = make_trainer(config, len(devices))
     seeds = config.run.seed_list if seeds is None else list(seeds)
+    check_memory(config, len(seeds))
+    trainer = make_trainer(config, len(devices))
     return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params, snapshot, start)
 
 

@@ -10,6 +10,7 @@ import math
 from typing import Any, ClassVar
 
 LR_SCHEDULES = ("NONE", "ADAPTIVE_KL")
+MAX_STEPS = 2**31 - 1  # env steps per seed: the trainers count them in int32
 MAX_SCALE = 1e6  # the largest learning rate or reward scaling accepted
 
 
@@ -77,6 +78,11 @@ class TrainerConfig:
             if getattr(self, name, 0.0) > MAX_SCALE:
                 raise ValueError(f"{name} must be at most {MAX_SCALE:g}; got {getattr(self, name)}")
         check_choices(self)
+        if self.total_steps > MAX_STEPS:
+            raise ValueError(
+                f"num_timesteps must train at most {MAX_STEPS:,d} env steps per seed (its step counter is int32); "
+                f"got {self.num_timesteps:,d}"
+            )
         if self.max_devices_per_host < 0:
             raise ValueError(f"max_devices_per_host must be >= 0 (0: all devices); got {self.max_devices_per_host}")
         if self.num_envs % devices:

@@ -86,9 +86,10 @@ def test_vec_env_interface():
     with pytest.raises(AttributeError, match="env_method supports"):
         env.env_method("no_such_method")
     assert env.env_is_wrapped(VecMonitor) == [False] * 4
-    with pytest.raises(ValueError, match="indices"):
-        env.set_attr("render_mode", None, indices=[0])
-    with pytest.raises(AttributeError):
+    for name in ("render_mode", "action_space", "observation_space", "config"):
+        with pytest.raises(AttributeError, match=f"{name} is read-only"):
+            env.set_attr(name, None)
+    with pytest.raises(AttributeError, match="moves by step and reset only"):
         env.set_attr("x", 0)
     with pytest.raises(ValueError, match="actions"):
         env.step(np.zeros((3, 3), np.float32))
@@ -213,3 +214,8 @@ def test_vec_env_set_options_sets_the_next_episode():
     env.set_options([{"reference": np.zeros(6)}, {}])
     with pytest.raises(ValueError, match="same keys"):
         env.reset()
+    env.reset()  # a refused set_options does not poison the resets after it
+    env.set_options({"no_such_option": 1})
+    with pytest.raises(ValueError):
+        env.reset()
+    assert env.reset().shape == (2, 6)

@@ -3,6 +3,7 @@ adapters' libraries."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -14,6 +15,7 @@ import pytest
 
 import quadsim_jax
 
+ZERO = quadsim_jax.stateless(lambda obs: jnp.zeros(3))
 POLICY = quadsim_jax.stateless(lambda obs: jnp.clip(2.0 * obs[::2] + 0.3 * obs[1::2], -1.0, 1.0))
 
 
@@ -92,3 +94,47 @@ def test_the_core_runs_without_gymnasium_brax_or_matplotlib():
     """
     out = _subprocess(code, {})
     assert out["finite"] and out["loaded"] == [] and "LQR" in out["controllers"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, says",
+    [
+        ({"num_envs": 0}, "num_envs must be a positive int; got 0"),
+        ({"num_envs": 2.5}, "num_envs must be a positive int; got 2.5"),
+        ({"num_envs": 4, "num_steps": -3}, "num_steps must be a positive int or None; got -3"),
+        ({"num_envs": 10**9}, "a batch of 1,000,000,000 envs needs at least"),  # refused, not std::bad_alloc
+    ],
+)
+@pytest.mark.parametrize("batched", [quadsim_jax.batched_returns, quadsim_jax.batched_rollout])
+def test_batch_sizes_out_of_range_raise_before_allocating(batched, kwargs, says):
+    with pytest.raises(ValueError, match=re.escape(says)):
+        batched(quadsim_jax.make(), ZERO, jax.random.PRNGKey(0), **kwargs)
+
+
+def test_a_recorded_batch_counts_its_history_in_the_memory_estimate():
+    env = quadsim_jax.make()
+    with pytest.raises(ValueError, match="a batch of 10,000,000 envs needs at least"):
+        quadsim_jax.batched_rollout(env, ZERO, jax.random.PRNGKey(0), num_envs=10**7)
+    returns, _ = quadsim_jax.batched_returns(env, ZERO, jax.random.PRNGKey(0), num_envs=4, num_steps=3)
+    assert returns.shape == (4,)
+
+
+@pytest.mark.parametrize(
+    "field, value, says",
+    [
+        ("inertia", np.ones(2), "params.inertia must have shape (3,) for one env; got (2,)"),
+        ("mass", np.ones(3), "params.mass must have shape () for one env; got (3,)"),
+    ],
+)
+def test_a_wrong_shaped_params_given_to_reset_names_the_field_when_traced(field, value, says):
+    env = quadsim_jax.make()
+    bad = env.params.replace(**{field: jnp.asarray(value, jnp.float32)})
+    for reset in (env.reset, jax.jit(env.reset)):
+        with pytest.raises(ValueError, match=re.escape(says)):
+            reset(jax.random.PRNGKey(0), bad)
+    batched = jax.tree.map(lambda x: jnp.stack([x, x]), env.params)  # one row per env, through vmap
+    assert jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2), batched).x.shape == (2, 6)
+    with pytest.raises(ValueError, match=re.escape("params.inertia must have shape (3,) for one env; got (2, 3)")):
+        env.reset(jax.random.PRNGKey(0), batched)
+    with pytest.raises(TypeError, match="params must be an EnvParams"):
+        env.reset(jax.random.PRNGKey(0), {"mass": 1.0})

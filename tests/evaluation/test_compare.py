@@ -51,6 +51,10 @@ def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
         (["--variants", "linear"], "--variants"),
         (["--checkpoint", "PPO=/nonexistent/run"], "--checkpoint"),
         (["--robust", "1"], "--robust"),
+        (["--t-end", "0.0011"], "--t-end: t_end must be an episode of a whole number"),
+        (["--t-end", "nan"], "--t-end: t_end must be finite"),
+        (["--checkpoint", "PID=/nonexistent/run"], "the name 'PID' is taken"),
+        (["--controllers", "LQR", "--checkpoint", "LQR=/nonexistent"], "the name 'LQR' is taken"),
     ],
 )
 def test_compare_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):

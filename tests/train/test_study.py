@@ -65,6 +65,11 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
         (["--train-args", "ppo=--seeds 1"], "--seeds"),
         (["--train-args", "ppo=--out elsewhere"], "--out"),
         (["--train-args", "ppo=--num-envs 30"], "num_envs"),
+        (["--train-args", "ppo"], "must be ALGO=FLAGS"),
+        (["--train-args", 'ppo=--num-envs "32'], "No closing quotation"),
+        (["--train-args", "ppo=--overwrite"], "--overwrite"),
+        (["--algos", "none", "--controllers", "none"], "nothing to study"),
+        (["--seeds", "100000000"], "needs at least"),  # refused before anything is allocated
     ],
 )
 def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):

@@ -264,6 +264,8 @@ def test_a_run_whose_params_turn_non_finite_stops_with_an_error_and_reports_no_r
         ("--gae-lambda", "0", "gae_lambda must be in (0, 1]"),
         ("--seed", str(2**32), "seed must be in [0, 2**32 - seeds]"),  # jax.random.PRNGKey(2**32) is seed 0's key
         ("--seed", "-1", "seed must be in [0, 2**32 - seeds]"),
+        ("--num-timesteps", str(2**63), "num_timesteps must train at most 2,147,483,647 env steps"),
+        ("--seeds", str(10**9), "training 1,000,000,000 seed(s) of 256 envs needs at least"),  # not the OOM killer
     ],
 )
 def test_hyperparameters_out_of_range_exit_2_naming_the_field(capsys, flag, value, says):
