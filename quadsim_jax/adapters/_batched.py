@@ -27,7 +27,7 @@ from quadsim_jax.config import PARAM_DEFAULTS, RATE_INDEX, EnvParams, make_param
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
 NOISE_SIGMAS = 10.0  # Gaussian noise is bounded at this many standard deviations in the observation bounds
-SEED_MODULUS = 2**32  # a seed selects the key jax.random.PRNGKey(seed mod SEED_MODULUS)
+SEED_MODULUS = 2**32  # a seed in [0, SEED_MODULUS) selects the key jax.random.PRNGKey(seed)
 
 # Layout of the per-env float array returned to the host: (name, length).
 OUTPUT_FIELDS = (
@@ -347,8 +347,13 @@ def check_options(options: dict[str, Any] | None, allowed: tuple[str, ...]) -> d
 
 
 def seed_words(seeds: list[int]) -> np.ndarray:
-    """uint32 seeds, `seed mod 2**32`, for `jax.random.PRNGKey`."""
-    return np.asarray([int(s) % SEED_MODULUS for s in seeds], dtype=np.uint32)
+    """The seeds as uint32 words for `jax.random.PRNGKey`; raises ValueError for one that is not an int in
+    [0, 2**32) (gymnasium refuses negative seeds, and a larger one would share a smaller one's key)."""
+    for index, seed in enumerate(seeds):
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < SEED_MODULUS:
+            where = f" (entry {index})" if len(seeds) > 1 else ""
+            raise ValueError(f"seed must be an int in [0, 2**32); got {seed!r}{where}")
+    return np.asarray(seeds, dtype=np.uint32)
 
 
 def draw_seeds(rng: np.random.Generator, count: int) -> list[int]:

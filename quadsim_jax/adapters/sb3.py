@@ -79,13 +79,14 @@ class QuadSimVecEnv(VecEnv):
             keys = {tuple(sorted(o)) for o in options}
             if len(keys) > 1:
                 raise ValueError(f"set_options must give every env the same keys; got {sorted(keys)}")
+            drawn = iter(draw_seeds(np.random.default_rng(np.random.randint(2**31)), self.num_envs))
+            seeds = seed_words([next(drawn) if s is None else s for s in self._seeds])
         except (TypeError, ValueError):
-            self._reset_options()  # refused once: the next reset starts from no options
+            self._reset_seeds()  # refused once: the next reset starts from no seeds and no options
+            self._reset_options()
             raise
         stacked = {key: np.stack([np.asarray(o[key]) for o in options]) for key in keys.pop()}
         episode = episode_env(self.env, stacked, self.num_envs)
-        drawn = iter(draw_seeds(np.random.default_rng(np.random.randint(2**31)), self.num_envs))
-        seeds = seed_words([next(drawn) if s is None else s for s in self._seeds])
         words = self._core.empty(self.num_envs) if self._words is None else self._words
         self._words, outputs = self._core.reset_episode(episode, words, seeds, np.ones(self.num_envs, bool))
         self._reset_seeds()

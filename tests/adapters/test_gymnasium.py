@@ -1,6 +1,7 @@
 """Gymnasium adapters: checker, agreement with the core, gymnasium's own vector autoreset, spaces, errors."""
 
 import math
+import re
 import warnings
 
 import gymnasium
@@ -237,3 +238,13 @@ def test_reset_options_set_the_episode_only_and_are_validated():
     np.testing.assert_allclose(infos["x"], np.zeros((2, 6)))
     with pytest.raises(ValueError, match=r"\(2, 6\)"):
         vec.reset(options={"reference": np.zeros((3, 6))})
+
+
+@pytest.mark.parametrize("seed, says", [([1, -1], "got -1 (entry 1)"), ([0, 2**32], "got 4294967296 (entry 1)")])
+def test_seeds_outside_uint32_are_refused_in_a_list_as_alone(seed, says):
+    from quadsim_jax.adapters.gymnasium import QuadSimVectorEnv
+
+    env = QuadSimVectorEnv(2)
+    with pytest.raises(ValueError, match=re.escape(f"seed must be an int in [0, 2**32); {says}")):
+        env.reset(seed=seed)
+    assert env.reset(seed=[1, 2**32 - 1])[0].shape == (2, 6)

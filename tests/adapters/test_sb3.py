@@ -1,6 +1,7 @@
 """SB3 adapter: SB3's checker, agreement with DummyVecEnv, the VecEnv interface, a short PPO run, the CLI."""
 
 import os
+import re
 import tempfile
 import warnings
 
@@ -219,3 +220,11 @@ def test_vec_env_set_options_sets_the_next_episode():
     with pytest.raises(ValueError):
         env.reset()
     assert env.reset().shape == (2, 6)
+
+
+def test_a_negative_seed_is_refused_at_reset_as_gymnasium_refuses_it():
+    env = QuadSimVecEnv(2)
+    env.seed(-1)  # SB3 gives env i the seed -1 + i
+    with pytest.raises(ValueError, match=re.escape("seed must be an int in [0, 2**32); got -1 (entry 0)")):
+        env.reset()
+    assert env.reset().shape == (2, 6)  # the refused seeds are forgotten, as refused options are

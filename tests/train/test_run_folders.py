@@ -77,10 +77,18 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_never_killed(tmp_path):
+def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_never_killed(tmp_path, capsys):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     argv = ["apg", *APG, "--num-evals", "5", "--compilation-cache", ""]
     assert _train([*argv, "--out", str(whole)]).returncode == 0
+    start = str(whole / "checkpoint" / "seed0" / "final")
+    for algo, flags_, says in (
+        ("apg", ["--hidden-layer-sizes", "16"], "holds networks of other settings"),
+        ("sac", [], "--resume must name a sac checkpoint"),
+    ):
+        assert trainers.main(algo, [*flags_, "--resume", start, "--out", str(tmp_path / algo)]) == 2
+        assert says in capsys.readouterr().err
+        assert not (tmp_path / algo / "config.json").exists()
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     process = subprocess.Popen(
         [sys.executable, "-m", "train", *argv, "--out", str(killed)],

@@ -52,6 +52,15 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
         assert study.main("study", changed) == 2
         assert says in capsys.readouterr().err
     assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
+    # A moved study folder still resumes: its paths are relative. Its evaluations are recomputed from the moved
+    # checkpoints, not read from the old place, and give the same figures.
+    moved = tmp_path / "moved"
+    out.rename(moved)
+    for cached in (moved / "ppo").glob("evaluation_*.json"):
+        cached.unlink()
+    assert study.main("study", [*argv[:-1], str(moved), "--train-args", TINY_PPO]) == 0
+    again = json.loads((moved / "study.json").read_text())["agents"]["ppo"]["paper_test"]["total_reward"]
+    assert again["values"] == reward["values"]
 
 
 @pytest.mark.parametrize(
