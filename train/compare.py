@@ -111,7 +111,9 @@ def _main(command: str, argv: list[str] | None) -> int:
     animated = "nonlinear-deterministic" if "nonlinear-deterministic" in variants else variants[0]
     for name, per in results.items():
         gif = os.path.join(out, f"attitude_{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)}.gif")
-        paths.append(evaluation.attitude_gif(per[animated].trajectory, gif))
+        paths.append(
+            evaluation.attitude_gif(per[animated].trajectory, gif, caption=f"{name}, paper's test, {animated}")
+        )
 
     if args.robust:
         robust = {}

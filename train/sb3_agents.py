@@ -216,7 +216,8 @@ def _main(command: str, argv: list[str] | None) -> int:
         policy = sb3_policy(model)
         results[name] = evaluation.evaluate(policy, key, variants, timing_repeats=args.timing_repeats)
         animated = "nonlinear-deterministic" if "nonlinear-deterministic" in variants else variants[0]
-        evaluation.attitude_gif(results[name][animated].trajectory, os.path.join(args.out, f"attitude_{algo}.gif"))
+        gif = os.path.join(args.out, f"attitude_{algo}.gif")
+        evaluation.attitude_gif(results[name][animated].trajectory, gif, caption=f"{name}, paper's test, {animated}")
         for variant, result in results[name].items():
             cells = ", ".join(f"{m}={result.summary[m][0]:.4g}" for m in METRICS)
             print(f"{name:>5} | {variant:<24} | {cells}", flush=True)

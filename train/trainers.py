@@ -213,7 +213,8 @@ def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
     figures.save(evaluation.step_response_figure(responses, title), out / "step_response.png")
     per_variant = {f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)}
     evaluation.plot_responses(per_variant, str(out / "figure2.png"))
-    evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif")
+    caption = f"{algo.upper()} seed {seeds[0]} (final), paper's test, {variant}"
+    evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif", caption=caption)
 
 
 def evaluate_seeds(algo: str, kind: str, folders: list[str], eval_episodes: int, out: pathlib.Path):

@@ -210,12 +210,15 @@ def training_curve_figure(
     return fig
 
 
-def attitude_gif(trajectory: Trajectory, path: str | os.PathLike, fps: float | None = None, stride: int = 5) -> str:
+def attitude_gif(
+    trajectory: Trajectory, path: str | os.PathLike, fps: float | None = None, stride: int = 5, caption: str = ""
+) -> str:
     """Episode 0 of `trajectory` (up to its first termination) as an animated GIF at `path`; returns the path.
 
-    `fps` defaults to real time: 1 / (stride * dt).
+    `fps` defaults to real time: 1 / (stride * dt); `caption` (which policy, which variant) is written at the foot
+    of every frame.
     """
-    from quadsim_jax.render import render_trajectory, save_gif
+    from quadsim_jax.render import AttitudeRenderer, render_trajectory, save_gif
 
     traj = _episode(trajectory)
     end = _end(traj)
@@ -225,7 +228,10 @@ def attitude_gif(trajectory: Trajectory, path: str | os.PathLike, fps: float | N
         stop = max(1, int(np.argmin(finite)))
     if fps is None:
         fps = 1.0 / (int(stride) * float(traj.time[1] - traj.time[0]))
-    frames = render_trajectory(traj.x[:stop], traj.reference[:stop], traj.time[:stop], traj.torque[: stop - 1], stride)
+    renderer = AttitudeRenderer(caption=caption)
+    frames = render_trajectory(
+        traj.x[:stop], traj.reference[:stop], traj.time[:stop], traj.torque[: stop - 1], stride, renderer
+    )
     path = os.fspath(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     save_gif(frames, path, fps)

@@ -65,17 +65,23 @@ class AttitudeRenderer:
         rotor_radius: float | None = None,
         axis_length: float | None = None,
         arm_angle: float = 0.0,
-        azimuth: float = np.deg2rad(-150.0),
-        elevation: float = np.deg2rad(28.0),
+        azimuth: float = np.deg2rad(-170.0),
+        elevation: float = np.deg2rad(40.0),
         w_max: float = 494.27,
         dpi: int = 100,
+        caption: str = "",
     ):
-        """Builds figure, artists and cached background; `arm_angle` turns the arms about body z (rad, m)."""
+        """Builds figure, artists and cached background; `arm_angle` turns the arms about body z (rad, m);
+        `caption` is a line at the foot of every frame (what the episode is).
+
+        The default camera sees the rotor plane at 20 degrees or more at level, at the paper's initial roll of pi/4
+        and at its reference (1, 1, 1) rad: never edge-on in the paper's test."""
         self.width, self.height = int(width), int(height)
         self.arm = float(arm)
         self.rotor_radius = 0.42 * self.arm if rotor_radius is None else float(rotor_radius)
         self.axis_length = 1.7 * self.arm if axis_length is None else float(axis_length)
         self.w_max = float(w_max)
+        self.caption = str(caption)
         self.camera = camera_basis(azimuth, elevation)
         c, s = np.cos(arm_angle), np.sin(arm_angle)
         turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -243,6 +249,9 @@ class AttitudeRenderer:
             self.axes.draw_artist(artist)
         image = np.array(self.canvas.buffer_rgba())[..., :3]
         self._draw_text(image, text.split("\n"))
+        if self.caption:
+            glyph_h = self._atlas.glyphs.shape[1]
+            self._draw_text(image, [self.caption], (self.height - glyph_h - self._text_origin[0], self._text_origin[1]))
         self._draw_labels(image, rotation)
         return image
 
@@ -262,10 +271,10 @@ class AttitudeRenderer:
             region += alpha[..., None] * (self._label_color - region)
             image[top : top + glyph_h, left : left + glyph_w] = np.rint(region).astype(np.uint8)
 
-    def _draw_text(self, image: np.ndarray, lines: list[str]) -> None:
-        """Composites text lines into `image` in place at the top-left text origin."""
+    def _draw_text(self, image: np.ndarray, lines: list[str], origin: tuple[int, int] | None = None) -> None:
+        """Composites text lines into `image` in place at `origin` (row, column; default the top-left one)."""
         alpha = self._atlas.coverage(lines)
-        top, left = self._text_origin
+        top, left = self._text_origin if origin is None else origin
         alpha = alpha[: max(self.height - top, 0), : max(self.width - left, 0)]
         rows, cols = alpha.shape
         region = image[top : top + rows, left : left + cols].astype(np.float32)

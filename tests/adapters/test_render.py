@@ -221,3 +221,22 @@ def test_rendering_leaves_matplotlib_global_state_alone():
     )
     environment = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     subprocess.run([sys.executable, "-c", script], check=True, env=environment, timeout=120)
+
+
+def test_the_default_camera_never_sees_the_rotor_plane_edge_on_in_the_papers_test():
+    from quadsim_jax.render.renderer import rotation_matrix
+
+    renderer = AttitudeRenderer()
+    for attitude in ((0.0, 0.0, 0.0), (np.pi / 4, 0.0, 0.0), (1.0, 1.0, 1.0)):  # level, x0, the reference
+        body_z = rotation_matrix(*attitude)[:, 2]
+        assert abs(renderer.camera[2] @ body_z) >= np.sin(np.deg2rad(20)), attitude
+
+
+def test_a_caption_is_written_at_the_foot_of_every_frame():
+    state = np.zeros(6)
+    plain = AttitudeRenderer().frame(state, state, 0.0, np.zeros(3))
+    captioned = AttitudeRenderer(caption="PPO seed 0, linear-deterministic").frame(state, state, 0.0, np.zeros(3))
+    changed = np.any(plain != captioned, axis=-1)
+    rows = np.flatnonzero(changed.any(axis=1))
+    assert rows.size and rows.min() > 0.85 * plain.shape[0]  # only the foot changed
+    assert np.flatnonzero(changed.any(axis=0)).min() < 0.1 * plain.shape[1]  # from the left edge
