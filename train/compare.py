@@ -12,6 +12,8 @@ import argparse
 import os
 import pathlib
 import re
+import time
+from collections.abc import Callable
 
 import jax
 
@@ -99,10 +101,20 @@ def _main(command: str, argv: list[str] | None) -> int:
 
     key = jax.random.PRNGKey(args.seed)
     results = {}
+    start = time.perf_counter()
+
+    def say(name: str, what: str) -> Callable[[str], None]:
+        return lambda variant: print(f"    {name}: {what}, {variant} ({time.perf_counter() - start:.0f} s)", flush=True)
+
     for index, (name, policy) in enumerate(policies.items()):
         print(f"[{index + 1}/{len(policies)}] {name} on the paper's test ({len(variants)} variants)...", flush=True)
         results[name] = evaluation.evaluate(
-            policy, key, variants, timing_repeats=args.timing_repeats, env_kwargs=env_kwargs
+            policy,
+            key,
+            variants,
+            timing_repeats=args.timing_repeats,
+            env_kwargs=env_kwargs,
+            progress=say(name, "paper's test"),
         )
         _report(name, results[name])
     paths = list(evaluation.write_tables(results, out, "comparison"))
@@ -119,7 +131,9 @@ def _main(command: str, argv: list[str] | None) -> int:
         robust = {}
         for index, (name, policy) in enumerate(policies.items()):
             print(f"[{index + 1}/{len(policies)}] {name}: {args.robust} robust episodes per variant...", flush=True)
-            robust[name] = evaluation.evaluate_robust(policy, key, args.robust, variants, env_kwargs=env_kwargs)
+            robust[name] = evaluation.evaluate_robust(
+                policy, key, args.robust, variants, env_kwargs=env_kwargs, progress=say(name, "robust battery")
+            )
         paths += evaluation.write_tables(robust, out, "robust")
     print("wrote " + ", ".join(paths))
     return 0

@@ -152,6 +152,19 @@ def validation_callback(algo: str, args: argparse.Namespace, log: RunLog):
     return Validate()
 
 
+def whole_collections(model: Any, timesteps: int) -> tuple[int, str]:
+    """`timesteps` rounded up to what SB3 collects at once (an on-policy rollout of `n_steps` per env, else one
+    step of every env), which `learn` trains anyway; and what that unit is."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    envs = model.n_envs
+    if isinstance(model, OnPolicyAlgorithm):
+        per, unit = model.n_steps * envs, f"rollouts of {model.n_steps:,d} steps x {envs} envs"
+    else:
+        per, unit = envs, f"steps of all {envs} envs"
+    return -(-timesteps // per) * per, unit
+
+
 def train_agent(algo: str, args: argparse.Namespace, log: RunLog) -> tuple[Any, dict[str, Any]]:
     """Trains one agent with SB3 defaults on the VecEnv; returns the model and a training summary."""
     import stable_baselines3
@@ -166,9 +179,11 @@ def train_agent(algo: str, args: argparse.Namespace, log: RunLog) -> tuple[Any, 
     # SB3's default logger makes an empty /tmp/SB3-<time> folder per run even when it writes nothing (verbose 0).
     model.set_logger(Logger(folder=None, output_formats=[]))
     start = time.perf_counter()
-    print(f"{algo}: training {args.timesteps:,d} steps...", flush=True)
+    total, unit = whole_collections(model, args.timesteps)
+    rounded = f" ({args.timesteps:,d} rounded up to whole {unit})" if total != args.timesteps else ""
+    print(f"{algo}: training {total:,d} steps{rounded}...", flush=True)
     callback = validation_callback(algo, args, log)
-    model.learn(total_timesteps=args.timesteps, progress_bar=args.progress_bar, callback=callback)
+    model.learn(total_timesteps=total, progress_bar=args.progress_bar, callback=callback)
     seconds = time.perf_counter() - start
     returns = [episode["r"] for episode in model.ep_info_buffer]
     summary = {

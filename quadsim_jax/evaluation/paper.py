@@ -74,10 +74,11 @@ def evaluate(
     num_steps: int | None = None,
     timing_repeats: int = 3,
     env_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, EvalResult]:
-    """The paper's step test: one episode per variant."""
+    """The paper's step test: one episode per variant; `progress(variant)` before each."""
     envs = paper_envs(variants, **(env_kwargs or {}))
-    return _run(envs, key, _single(policy, num_steps), timing_repeats)
+    return _run(envs, key, _single(policy, num_steps), timing_repeats, progress=progress)
 
 
 def evaluate_robust(
@@ -87,13 +88,15 @@ def evaluate_robust(
     variants=ALL_VARIANTS,
     num_steps: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, EvalResult]:
-    """`num_episodes` episodes per variant with random references, initial attitudes and noise seeds.
+    """`num_episodes` episodes per variant with random references, initial attitudes and noise seeds;
+    `progress(variant)` before each.
 
     Computation time is the compiled batch's wall time divided by `num_episodes`.
     """
     envs = robust_envs(variants, **(env_kwargs or {}))
-    return _run(envs, key, _single(policy, num_steps), 1, _checked(num_episodes))
+    return _run(envs, key, _single(policy, num_steps), 1, _checked(num_episodes), progress=progress)
 
 
 def evaluate_population(
@@ -177,12 +180,14 @@ def _population(policy_of: Callable[[Any], Policy], num_steps: int | None) -> Ca
     return lambda env: lambda params, key: rollout(env, policy_of(params), key, num_steps)[0]
 
 
-def _run(envs, key, episode_on, timing_repeats, num_episodes=None, params=None) -> dict[str, EvalResult]:
+def _run(envs, key, episode_on, timing_repeats, num_episodes=None, params=None, progress=None) -> dict[str, EvalResult]:
     """Per variant, `episode_on(env)` jitted: over `num_episodes` keys and the members of `params` where given
-    (vmapped); computation time per episode of each member."""
+    (vmapped); computation time per episode of each member; `progress(variant)` before each."""
     key = jax.random.PRNGKey(0) if key is None else key
     results = {}
     for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
+        if progress is not None:
+            progress(name)
         run, per = episode_on(envs[name]), 1
         if num_episodes is not None:
             run, per = jax.vmap(run, in_axes=(None, 0)), num_episodes

@@ -248,3 +248,25 @@ def test_seeds_outside_uint32_are_refused_in_a_list_as_alone(seed, says):
     with pytest.raises(ValueError, match=re.escape(f"seed must be an int in [0, 2**32); {says}")):
         env.reset(seed=seed)
     assert env.reset(seed=[1, 2**32 - 1])[0].shape == (2, 6)
+
+
+def test_record_video_writes_every_frame_of_an_episode(tmp_path):
+    moviepy = pytest.importorskip("moviepy")  # the `video` extra
+    import gymnasium as gym
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(
+        gym.make("quadsim_jax/NonlinearDeterministic-v0", render_mode="rgb_array", t_end=1.0),
+        str(tmp_path),
+        episode_trigger=lambda episode: True,
+    )
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+        steps, done = steps + 1, terminated or truncated
+    env.close()
+    (video,) = tmp_path.glob("*.mp4")
+    with moviepy.VideoFileClip(str(video)) as clip:
+        assert clip.fps == 50 and clip.size == [480, 360]
+        assert abs(clip.duration - (steps + 1) / 50) <= 1 / 50  # the reset's frame and one per step

@@ -228,3 +228,14 @@ def test_a_negative_seed_is_refused_at_reset_as_gymnasium_refuses_it():
     with pytest.raises(ValueError, match=re.escape("seed must be an int in [0, 2**32); got -1 (entry 0)")):
         env.reset()
     assert env.reset().shape == (2, 6)  # the refused seeds are forgotten, as refused options are
+
+
+def test_the_step_budget_is_rounded_up_to_what_sb3_collects_at_once():
+    from train.sb3_agents import whole_collections
+
+    env = QuadSimVecEnv(3)
+    ppo = sb3.PPO("MlpPolicy", env, device="cpu")  # n_steps 2048 per env: 6,144 a rollout
+    assert whole_collections(ppo, 5000) == (6144, "rollouts of 2,048 steps x 3 envs")
+    assert whole_collections(ppo, 6144)[0] == 6144
+    sac = sb3.SAC("MlpPolicy", env, device="cpu")
+    assert whole_collections(sac, 5000) == (5001, "steps of all 3 envs")
