@@ -62,3 +62,52 @@ def test_json_is_written_whole_and_a_damaged_file_is_named(tmp_path):
     path.write_text('{"reward": -0.9')  # half a file, as a killed writer without the rename would leave
     with pytest.raises(UsageError, match=f"{path} is not readable JSON"):
         read_json(path)
+
+
+def _resolves(dotted: str) -> bool:
+    """Whether `dotted` (a module, or an attribute path inside one) exists."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            target = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for name in parts[cut:]:
+                target = getattr(target, name)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def _help(main, argv: list[str]) -> int:
+    """The exit status of `main(argv)`, which prints a help text (argparse exits, the dispatcher returns)."""
+    try:
+        return int(main(argv) or 0)
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+
+
+def test_every_help_text_runs_and_every_name_it_gives_exists(capsys):
+    import re
+
+    import benchmarks.__main__ as benchmarks_main
+    from train import __main__ as train_main
+
+    texts = {}
+    for command in ("", *train_main.COMMANDS):
+        assert _help(train_main.main, [command, "--help"] if command else ["--help"]) == 0, command
+        texts[f"python -m train {command}"] = capsys.readouterr().out
+    assert _help(benchmarks_main.main, ["--help"]) == 0
+    texts["python -m benchmarks"] = capsys.readouterr().out
+    named = set()
+    for name, text in texts.items():
+        assert text.startswith("usage: "), name
+        for dotted in set(re.findall(r"\b(quadsim_jax(?:\.[A-Za-z_]\w*)+)", text)):
+            assert _resolves(dotted), f"{name} --help names {dotted}, which does not exist"
+            named.add(dotted)
+    assert "quadsim_jax.agents.checkpoint.load_policy" in named  # compare's: the check reads what it should
+    assert not _resolves("quadsim_jax.checkpoint.load_policy")  # the name compare --help once gave
