@@ -54,6 +54,8 @@ def test_a_rerun_into_a_run_folder_is_refused_unless_asked_to_overwrite(tmp_path
     afile.write_text("")
     assert trainers.main("ppo", ["--out", str(afile)]) == 2
     assert f"--out {afile} is a file" in capsys.readouterr().err
+    assert trainers.main("ppo", ["--out", str(afile / "run")]) == 2  # under a file: cannot be created
+    assert f"--out {afile / 'run'} cannot be created: Not a directory" in capsys.readouterr().err
 
 
 def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
