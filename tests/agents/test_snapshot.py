@@ -14,7 +14,7 @@ def _leaves_equal(a, b) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", list(TRAINERS))
+@pytest.mark.parametrize("algo", ["ppo", "sac"])  # APG: tests/train/test_run_folders.py kills and resumes it
 def test_a_run_resumed_from_its_snapshot_ends_where_the_run_never_stopped_ends(tmp_path, algo):
     module, config = TRAINERS[algo]
     config = config.replace(trainer={"num_evals": 3})
