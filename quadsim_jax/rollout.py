@@ -14,6 +14,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from quadsim_jax import memory
 from quadsim_jax.env import EnvState, QuadSimEnv
+from quadsim_jax.validation import require
 
 PolicyState = Any
 
@@ -153,9 +154,12 @@ def batched_returns(
 def _check_batch(env: QuadSimEnv, num_envs: Any, num_steps: Any, recorded: bool) -> None:
     """Raises ValueError (at trace time) for a batch size or episode length that is not a positive int, or a
     batch whose states (and, `recorded`, histories) cannot fit in memory."""
-    for name, value in (("num_envs", num_envs), ("num_steps", num_steps)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
-            raise ValueError(f"{name} must be a positive int{' or None' if name == 'num_steps' else ''}; got {value!r}")
+
+    def positive(value: Any) -> bool:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
+
+    require(positive(num_envs), "num_envs", "a positive int", num_envs)
+    require(num_steps is None or positive(num_steps), "num_steps", "a positive int or None", num_steps)
     key = jax.random.PRNGKey(0)
     per_env = memory.tree_bytes(jax.eval_shape(env.reset, key))  # the final states
     if recorded:  # and each step's record (half a one-step trajectory's first and last)

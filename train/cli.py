@@ -205,11 +205,6 @@ def relative(path: str | pathlib.Path, folder: pathlib.Path) -> str:
         return str(path)
 
 
-def inside(path: str, folder: pathlib.Path) -> pathlib.Path:
-    """A path that `relative` stored, read back: relative ones are inside `folder`."""
-    return folder / path
-
-
 def versions() -> dict[str, str]:
     """Installed versions of the packages a run depends on."""
     return {name: importlib.metadata.version(name) for name in ("jax", "brax", "flax", "optax", "quadsim-jax")}

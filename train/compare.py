@@ -52,16 +52,16 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
     return parser
 
 
-def load_checkpoints(specs: list[str], taken: list[str]) -> dict:
+def load_checkpoints(specs: list[str]) -> dict:
     """`{name: Policy}` for each `[NAME=]PATH`; raises UsageError for a path that holds no readable checkpoint,
-    and for a name already `taken` (a controller's or another checkpoint's: every column must be one agent)."""
+    and for a name already taken (a controller's or another checkpoint's: every column must be one agent)."""
     from quadsim_jax.agents.checkpoint import load_policy, resolve
 
     policies = {}
     for spec in specs:
         name, _, path = spec.rpartition("=")
         name = name or os.path.basename(os.path.normpath(path))
-        if name in taken or name in policies or name in CONTROLLERS:
+        if name in policies or name in CONTROLLERS:
             raise UsageError(
                 f"--checkpoint {spec}: the name {name!r} is taken (controllers and checkpoints need names of their "
                 "own); give it one as NAME=PATH"
@@ -93,7 +93,7 @@ def _main(command: str, argv: list[str] | None) -> int:
     except (TypeError, ValueError) as error:
         raise UsageError(f"--t-end: {error}") from None
     policies = {name: CONTROLLERS[name] for name in controllers}
-    policies.update(load_checkpoints(args.checkpoint, list(policies)))
+    policies.update(load_checkpoints(args.checkpoint))
     if not policies:
         raise UsageError("nothing to compare: no controllers selected and no checkpoint given")
     out = str(run_folder(args.out, command))

@@ -91,8 +91,7 @@ class Progress:
         self.algo, self.seeds, self.total, self.log, self.replayed = algo, seeds, total_steps, log, replayed
         self.resumed_steps = 0
         self.eval_episodes = eval_episodes
-        consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
-        self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive and len(seeds) > 2 else ",".join(map(str, seeds))
+        self.label = f"{seeds[0]}..{seeds[-1]}" if consecutive(seeds) and len(seeds) > 2 else ",".join(map(str, seeds))
         self.start = time.perf_counter()
         self.first: float | None = None
         self.history: list[dict[str, Any]] = []
@@ -137,6 +136,11 @@ class Progress:
             f"elapsed {now:5.1f} s  ETA {left:4.0f} s",
             flush=True,
         )
+
+
+def consecutive(seeds: list[int]) -> bool:
+    """Whether `seeds` are `first, first + 1, ...`."""
+    return seeds == list(range(seeds[0], seeds[0] + len(seeds)))
 
 
 def _seed_entry(entry: dict[str, Any], i: int) -> dict[str, Any]:

@@ -40,7 +40,6 @@ from train.cli import (
     HelpFormatter,
     Parser,
     UsageError,
-    inside,
     lock_folder,
     read_json,
     run_folder,
@@ -176,8 +175,9 @@ def chosen_checkpoints(metrics: dict[str, Any], policy: str, folder: pathlib.Pat
     """`(kind, folders)`: every seed's best checkpoint if asked and kept for every seed, else its final one (the
     paths of the run in `folder`, which `metrics.json` stores relative to it)."""
     best = metrics.get("best_checkpoints") or []
-    kind, paths = ("best", best) if policy == "best" and len(best) == len(metrics["checkpoints"]) else ("final", None)
-    return kind, [str(inside(path, folder)) for path in (paths or metrics["checkpoints"])]
+    kind = "best" if policy == "best" and len(best) == len(metrics["checkpoints"]) else "final"
+    paths = best if kind == "best" else metrics["checkpoints"]
+    return kind, [str(folder / path) for path in paths]  # an absolute path (an older run's) stays as it is
 
 
 def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:

@@ -15,7 +15,7 @@ import numpy as np
 from quadsim_jax import evaluation
 from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac, snapshot
 from quadsim_jax.agents.checkpoint import AgentParams
-from quadsim_jax.agents.configs import RunConfig
+from quadsim_jax.agents.configs import SECTIONS, RunConfig
 from quadsim_jax.evaluation import figures
 from train import distributed, flags
 from train.cli import (
@@ -28,7 +28,7 @@ from train.cli import (
     run_main,
     write_json,
 )
-from train.run_log import Progress, RunLog
+from train.run_log import Progress, RunLog, consecutive
 
 TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
 
@@ -78,7 +78,7 @@ def train_population(
 
 def _seeds_name(seeds: list[int]) -> str:
     """A snapshot's file name for `seeds`: `seeds-<first>-<last>` when consecutive, else a digest of the list."""
-    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+    if consecutive(seeds):
         return f"seeds-{seeds[0]}-{seeds[-1]}"
     return "seeds-" + hashlib.sha256(",".join(map(str, seeds)).encode()).hexdigest()[:16]
 
@@ -320,7 +320,7 @@ def _continuing(command: str, config: RunConfig, options: flags.RunOptions, give
     new, old = config.to_dict(), stored.to_dict()
     changed = sorted(
         name
-        for section in ("trainer", "network", "env", "env_params", "run")
+        for section in SECTIONS
         for name in {*new[section], *old[section]} & given
         if new[section].get(name) != old[section].get(name)
     )

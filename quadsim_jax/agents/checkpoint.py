@@ -116,7 +116,11 @@ def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: 
 def checksums(folder: pathlib.Path) -> dict[str, str]:
     """`{path relative to folder: SHA-256}` of every file under `folder` but `CHECKSUM_FILE`."""
     files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != CHECKSUM_FILE)
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+    return {str(p.relative_to(folder)): _digest(p) for p in files}
+
+
+def _digest(path: pathlib.Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def verify(folder: pathlib.Path) -> None:
@@ -135,7 +139,7 @@ def verify(folder: pathlib.Path) -> None:
         file = folder / name
         if not file.is_file():
             raise ValueError(f"{file} is missing from the checkpoint (listed in {CHECKSUM_FILE})")
-        if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
+        if _digest(file) != digest:
             raise ValueError(f"{file} does not match its checksum in {CHECKSUM_FILE}: the checkpoint is damaged")
 
 

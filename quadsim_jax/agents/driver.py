@@ -256,8 +256,11 @@ def train(
         return jax.vmap(trainer.init, in_axes=(0, None, None))(seed_keys, device, initial_params)
 
     init = jax.pmap(init, axis_name=DEVICE_AXIS, devices=devices)
-    options = FAST_INIT_COMPILER_OPTIONS if schedule.initial_steps == 0 else None
-    states = init.lower(device_index).compile(options)(device_index)
+    if start is None:
+        options = FAST_INIT_COMPILER_OPTIONS if schedule.initial_steps == 0 else None
+        states = init.lower(device_index).compile(options)(device_index)
+    else:  # the snapshot's arrays, checked against the shapes `init` gives without running it (SAC's prefill)
+        states = _restored(jax.eval_shape(init, device_index), start.states, "training states")
 
     def epoch(states):
         def one_seed(state):
@@ -324,10 +327,9 @@ def train(
         report(schedule.initial_steps, rewards, {}, math.nan)
         keep_best(schedule.initial_steps, rewards)
     else:
-        states = _restored(states, start.states, "training states")
         first_epoch = start.epochs
         best_reward[:], best_steps[:] = list(start.best_reward), list(start.best_steps)
-        stacked = _restored(jax.device_get(checkpoint_params(states)), start.best, "best params")
+        stacked = _restored(jax.eval_shape(checkpoint_params, states), start.best, "best params")
         best_params[:] = [jax.tree.map(operator.itemgetter(i), stacked) for i in range(len(seeds))]
         for entry in start.history:
             history.append(entry)
