@@ -54,12 +54,18 @@ def add_compilation_cache_flag(group) -> None:
     )
 
 
+CACHED_COMPILE_SECONDS = 0.1  # JAX caches programs that took this long to compile (its default, 1 s, misses most)
+
+
 def use_compilation_cache(folder: str) -> None:
-    """Turns JAX's persistent compilation cache on in `folder` (nothing for '')."""
+    """Turns JAX's persistent compilation cache on in `folder` (nothing for '') for every program that took at least
+    `CACHED_COMPILE_SECONDS` to compile (`$JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS` wins)."""
     if folder:
         import jax
 
         jax.config.update("jax_compilation_cache_dir", folder)
+        if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHED_COMPILE_SECONDS)
 
 
 def build_parser(algo: str) -> argparse.ArgumentParser:

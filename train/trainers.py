@@ -144,6 +144,7 @@ def train_and_evaluate(
         flush=True,
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
+    clock = time.perf_counter()
     trained = train_seeds(config, seeds, out, initial)
     if trained is None:
         return None
@@ -172,6 +173,7 @@ def train_and_evaluate(
             + " (try a lower --learning-rate or a gradient clip); the run stopped there, no results are reported, "
             f"and each seed's best finite checkpoint is in {out / 'checkpoint'}"
         )
+    phases = {"training": time.perf_counter() - clock}
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
         "train_process": processes,
@@ -181,17 +183,19 @@ def train_and_evaluate(
         "progress": [run.history for run in runs],
     }
     if paper_test:
-        results = {
-            kind: evaluate_seeds(algo, kind, [out / f for f in folders[kind]], config.run.eval_episodes, out)
-            for kind in folders
-            if folders[kind]
-        }
+        clock = time.perf_counter()
+        paths = {kind: [out / folder for folder in folders[kind]] for kind in folders}
+        results = evaluate_checkpoints(algo, paths, config.run.eval_episodes, out)
+        phases["paper_test"] = time.perf_counter() - clock
         summary["paper_test"] = _summaries(results["final"]["paper"])
         if "best" in results:
             summary["paper_test_best"] = _summaries(results["best"]["paper"])
         if "robust" in results["final"]:
             summary["robust_test"] = _summaries(results["final"]["robust"])
+        clock = time.perf_counter()
         write_figures(algo, seeds, results["final"]["paper"], results["final"]["per_seed"], out)
+        phases["figures"] = time.perf_counter() - clock
+    summary["wall_s"] = phases
     write_json(out / "metrics.json", summary)
     shutil.rmtree(out / SNAPSHOTS, ignore_errors=True)
     return summary
@@ -217,26 +221,34 @@ def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
     evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif", caption=caption)
 
 
-def evaluate_seeds(algo: str, kind: str, folders: list[str], eval_episodes: int, out: pathlib.Path):
-    """The paper's test (and the robust test of `eval_episodes` episodes, if any) for every seed's `kind`
-    checkpoint, all seeds in one program per variant; tables and printout."""
-    print(f"evaluating the {kind} policy of {len(folders)} seed(s) on the paper's test, 4 variants...", flush=True)
-    policy_of, params = checkpoint.load_population(folders)
-    population = evaluation.evaluate_population(policy_of, params)
-    per_seed = evaluation.members(population)
-    paper = {variant: _combine([r[variant] for r in per_seed]) for variant in population}
-    label = f"{algo.upper()} {kind}" + (f" ({len(folders)} seeds)" if len(folders) > 1 else "")
-    stem = "metrics" if kind == "final" else f"metrics_{kind}"
-    md_path, _ = evaluation.write_tables({label: paper}, str(out), stem=stem)
-    if kind == "final":
-        print_summary(label, paper, md_path)
-    results = {"paper": paper, "per_seed": per_seed}
-    if eval_episodes and kind == "final":
-        robust = evaluation.evaluate_robust_population(policy_of, params, num_episodes=eval_episodes)
-        robust_per_seed = evaluation.members(robust)
-        results["robust"] = {variant: _combine([r[variant] for r in robust_per_seed]) for variant in robust}
-        evaluation.write_tables({label: results["robust"]}, str(out), stem="metrics_robust")
+def evaluate_checkpoints(algo: str, folders: dict[str, list], eval_episodes: int, out: pathlib.Path):
+    """The paper's test for every seed's checkpoint of each kind ("final", "best"), all in one program per variant,
+    and the robust test of `eval_episodes` episodes (if any) for the final ones; tables and printout."""
+    kinds = [kind for kind in folders if folders[kind]]
+    count = {kind: len(folders[kind]) for kind in kinds}
+    seeds = max(count.values())
+    print(f"evaluating the {' and '.join(kinds)} policies of {seeds} seed(s) on the paper's test, 4 variants...")
+    policy_of, params = checkpoint.load_population([path for kind in kinds for path in folders[kind]])
+    members = evaluation.members(evaluation.evaluate_population(policy_of, params))
+    label = {kind: f"{algo.upper()} {kind}" + (f" ({n} seeds)" if n > 1 else "") for kind, n in count.items()}
+    results = {}
+    for kind in kinds:
+        per_seed, members = members[: count[kind]], members[count[kind] :]
+        paper = {variant: _combine([r[variant] for r in per_seed]) for variant in per_seed[0]}
+        md_path, _ = evaluation.write_tables({label[kind]: paper}, str(out), stem=_stem(kind))
+        if kind == "final":
+            print_summary(label[kind], paper, md_path)
+        results[kind] = {"paper": paper, "per_seed": per_seed}
+    if eval_episodes and "final" in results:
+        final = jax.tree.map(lambda leaf: leaf[: count["final"]], params)
+        robust = evaluation.members(evaluation.evaluate_robust_population(policy_of, final, num_episodes=eval_episodes))
+        results["final"]["robust"] = {variant: _combine([r[variant] for r in robust]) for variant in robust[0]}
+        evaluation.write_tables({label["final"]: results["final"]["robust"]}, str(out), stem="metrics_robust")
     return results
+
+
+def _stem(kind: str) -> str:
+    return "metrics" if kind == "final" else f"metrics_{kind}"
 
 
 def print_summary(label: str, paper: dict[str, Any], md_path: str) -> None:
@@ -296,8 +308,10 @@ def _run(command: str, args, given: set[str]) -> int:
     start_run_folder(out, config, options)
     flags.use_compilation_cache(options.compilation_cache)
     start = time.perf_counter()
-    if train_and_evaluate(config, out, initial) is not None:
-        print(f"done in {time.perf_counter() - start:.1f} s; results in {out}", flush=True)
+    summary = train_and_evaluate(config, out, initial)
+    if summary is not None:
+        phases = ", ".join(f"{name.replace('_', ' ')} {seconds:.1f} s" for name, seconds in summary["wall_s"].items())
+        print(f"done in {time.perf_counter() - start:.1f} s ({phases}); results in {out}", flush=True)
     return 0
 
 

@@ -209,7 +209,10 @@ def _timed(fn, arg, repeats):
     return out, statistics.median(times)
 
 
+_episode_metrics = jax.jit(metrics_lib.episode_metrics)  # one program, not one per operation
+
+
 def _result(trajectory: Trajectory, seconds: float) -> EvalResult:
-    values = metrics_lib.episode_metrics(trajectory, computation_time=seconds)
+    values = _episode_metrics(trajectory, seconds)
     values = {k: np.asarray(v) for k, v in values.items()}
     return EvalResult(trajectory, values, summarize(values))
