@@ -194,7 +194,10 @@ class SACConfig(TrainerConfig):
 
     num_timesteps: int = _timesteps(500_000, ", the replay prefill included")
     num_envs: int = _num_envs(128)
-    learning_rate: float = _learning_rate(1e-3, " of the actor and the critic")
+    learning_rate: float = _learning_rate(1e-3, " of the actor and the critic (the start of the schedule)")
+    final_learning_rate: float = setting(
+        1.0, "the actor's and critic's learning rate at the end, as a fraction of --learning-rate (linear decay)"
+    )
     alpha_learning_rate: float = setting(3e-4, "Adam learning rate of the temperature")
     target_entropy: float = setting(
         -1.5, "policy entropy the temperature steers toward (nats; brax's -0.5 per action; lower: less noise)"
@@ -235,7 +238,12 @@ class SACConfig(TrainerConfig):
         return (*super()._positive(), "alpha_learning_rate", "reward_scaling")
 
     def _fractions(self) -> tuple[str, ...]:
-        return "discounting", "tau"
+        return "discounting", "tau", "final_learning_rate"
+
+    @property
+    def gradient_steps(self) -> int:
+        """Gradient steps of the actor (and of the critic) over the run, after the prefill."""
+        return self.num_epochs * self.updates_per_eval * self.grad_updates_per_step
 
     @property
     def prefill_steps(self) -> int:

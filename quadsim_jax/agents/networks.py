@@ -86,12 +86,14 @@ class PerAxisQ(linen.Module):
     activation: Any
     kernel_init: Any
     n_critics: int = 2
+    layer_norm: bool = False
 
     @linen.compact
     def __call__(self, obs: jax.Array, actions: jax.Array):
         inputs = _axis_rows(obs, actions)
+        layers = list(self.hidden_layer_sizes) + [1]
         critics = [
-            _networks.MLP(list(self.hidden_layer_sizes) + [1], self.activation, self.kernel_init)(inputs)
+            _networks.MLP(layers, self.activation, self.kernel_init, layer_norm=self.layer_norm)(inputs)
             for _ in range(self.n_critics)
         ]
         return jnp.sum(jnp.concatenate(critics, axis=-1), axis=-2)  # (..., 3, n_critics) summed over the axes
@@ -232,12 +234,14 @@ def _per_axis_q_network(
     activation=linen.relu,
     q_network_kernel_init_fn=jax.nn.initializers.lecun_uniform,
     q_network_kernel_init_kwargs=None,
+    q_network_layer_norm: bool = False,
     **_: Any,
 ):
     module = PerAxisQ(
         hidden_layer_sizes=tuple(hidden_layer_sizes),
         activation=activation,
         kernel_init=q_network_kernel_init_fn(**(q_network_kernel_init_kwargs or {})),
+        layer_norm=q_network_layer_norm,
     )
 
     def apply(processor_params, q_params, obs, actions):

@@ -42,6 +42,7 @@ def test_the_simulator_gradient_matches_central_differences():
         (SACConfig(max_replay_size=100), "max_replay_size"),
         (SACConfig(grad_updates_per_step=0), "grad_updates_per_step"),
         (SACConfig(target_entropy=float("nan")), "target_entropy"),
+        (SACConfig(final_learning_rate=0.0), "final_learning_rate"),
     ],
 )
 def test_configs_refuse_bad_fields_by_name(config, field):

@@ -135,17 +135,22 @@ def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, alg
     np.testing.assert_allclose(np.asarray(act(obs)), np.tanh(_loc(out)), atol=1e-6)
 
 
-def _q(per_axis_critic):
+def _q(per_axis_critic, layer_norm=False, first_layer_scale=1.0):
+    """A random critic (relu); `first_layer_scale` multiplies its first hidden layer's weights and bias."""
     nets = networks.make_sac_networks(
         6,
         3,
         preprocess_observations_fn=running_statistics.normalize,
         hidden_layer_sizes=(16, 16),
+        activation=jax.nn.relu,
         per_axis_critic=per_axis_critic,
+        **({"q_network_layer_norm": True} if layer_norm else {}),
     )
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     normaliser = running_statistics.update(normaliser, 0.7 + 2.0 * jax.random.normal(jax.random.PRNGKey(0), (512, 6)))
     params = nets.q_network.init(jax.random.PRNGKey(1))
+    first = lambda path, leaf: leaf * first_layer_scale if "hidden_0" in jax.tree_util.keystr(path) else leaf  # noqa: E731
+    params = jax.tree_util.tree_map_with_path(first, params)
     return lambda obs, act: np.asarray(nets.q_network.apply(normaliser, params, obs, act))
 
 
@@ -178,3 +183,20 @@ def test_a_per_axis_critic_is_a_sum_over_the_axes_and_brax_critic_is_not(per_axi
 def test_per_axis_critic_needs_three_axes():
     with pytest.raises(ValueError, match="per_axis_critic"):
         networks.make_sac_networks(8, 3, per_axis_critic=True)
+
+
+@pytest.mark.parametrize("per_axis_critic", [True, False])
+def test_critic_layer_norm_makes_q_blind_to_the_scale_of_a_relu_layer_before_it(per_axis_critic):
+    # relu(c z) = c relu(z) for c > 0, and a layer norm divides c out again; without one the scale passes through.
+    obs = 2.0 * np.asarray(jax.random.normal(jax.random.PRNGKey(5), (64, 6)))
+    act = np.asarray(jax.random.uniform(jax.random.PRNGKey(6), (64, 3), minval=-1, maxval=1))
+    normed, scaled = _q(per_axis_critic, True)(obs, act), _q(per_axis_critic, True, 10.0)(obs, act)
+    assert np.abs(normed - scaled).max() < 1e-3 * np.abs(normed).max()
+    plain, plain_scaled = _q(per_axis_critic)(obs, act), _q(per_axis_critic, False, 10.0)(obs, act)
+    assert np.abs(plain - plain_scaled).max() > 0.5 * np.abs(plain).max()
+
+
+def test_the_sac_config_asks_for_critic_layer_norm_only_where_set():
+    config = RunConfig.default("sac")
+    assert "q_network_layer_norm" not in config.network.factory_kwargs()  # the defaults' checkpoints unchanged
+    assert config.replace(network={"critic_layer_norm": True}).network.factory_kwargs()["q_network_layer_norm"]

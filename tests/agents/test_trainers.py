@@ -127,3 +127,19 @@ def test_make_train_is_one_jitted_train_of_a_key_vmapped_over_seeds_as_the_drive
         assert _distance(row, by_driver[i]) < 0.02 * _distance(by_driver[0], by_driver[1])
     with pytest.raises(ValueError, match="config must be a RunConfig of apg; got one of ppo"):
         apg.make_train(RunConfig.default("ppo"))
+
+
+def test_sac_learning_rate_decays_linearly_to_its_final_fraction_at_the_last_gradient_step():
+    _, config = TRAINERS["sac"]
+    config = config.replace(trainer={"final_learning_rate": 0.25})
+    schedule = sac.learning_rate_schedule(config.trainer)
+    lr = config.trainer.learning_rate
+    steps = config.trainer.gradient_steps
+    assert float(schedule(0)) == pytest.approx(lr)
+    assert float(schedule(steps // 2)) == pytest.approx(lr * (1 - 0.75 * (steps // 2) / steps), rel=1e-6)
+    assert float(schedule(steps)) == pytest.approx(0.25 * lr)
+    states, _ = jax.jit(sac.make_train(config))(jax.random.PRNGKey(0))
+    counts = {int(leaf) for leaf in jax.tree.leaves(states.policy_optimizer_state) if jnp.ndim(leaf) == 0}
+    assert counts == {steps}  # the schedule ends exactly where training does
+    default = RunConfig.default("sac").trainer
+    assert sac.learning_rate_schedule(default) == default.learning_rate  # constant: the defaults' runs unchanged
