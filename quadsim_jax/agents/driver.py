@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from quadsim_jax import _brax_compat, memory  # noqa: F401  (_brax_compat: imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
@@ -126,6 +127,15 @@ def setup(config: RunConfig, devices: int):
         env.observation_size, env.action_size, preprocess_observations_fn=normalize
     )
     return env, eval_env, wrap_for_training(env, env.episode_length), network
+
+
+def learning_rate_schedule(config) -> float | Callable[[jax.Array], jax.Array]:
+    """A trainer config's learning rate: constant, or linear from `learning_rate` to
+    `final_learning_rate * learning_rate` over its `gradient_steps`."""
+    if config.final_learning_rate == 1.0:
+        return config.learning_rate
+    end = config.learning_rate * config.final_learning_rate
+    return optax.linear_schedule(config.learning_rate, end, config.gradient_steps)
 
 
 def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -> jax.Array:

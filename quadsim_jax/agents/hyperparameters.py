@@ -36,6 +36,10 @@ def _learning_rate(default: float, note: str = "") -> Any:
     return setting(default, f"Adam learning rate{note}")
 
 
+def _final_learning_rate() -> Any:
+    return setting(1.0, "the learning rate at the end, as a fraction of --learning-rate (a linear decay; 1: constant)")
+
+
 def check_choices(section: Any) -> None:
     """Raises ValueError for a field outside its `choices` metadata."""
     for field in dataclasses.fields(section):
@@ -133,7 +137,8 @@ class PPOConfig(TrainerConfig):
 
     num_timesteps: int = _timesteps(2_000_000)
     num_envs: int = _num_envs(256)
-    learning_rate: float = _learning_rate(3e-3)
+    learning_rate: float = _learning_rate(3e-3, " (the start of the schedule)")
+    final_learning_rate: float = _final_learning_rate()
     discounting: float = setting(0.99, "discount factor per control step (50 Hz: 0.99 looks ~2 s ahead)")
     reward_scaling: float = setting(10.0, "factor on the reward seen by the learner")
     unroll_length: int = setting(10, "steps per env per rollout before an update")
@@ -158,6 +163,11 @@ class PPOConfig(TrainerConfig):
             raise ValueError(f"max_grad_norm must be >= 0 (0: off); got {self.max_grad_norm}")
         if self.entropy_cost < 0:
             raise ValueError(f"entropy_cost must be >= 0; got {self.entropy_cost}")
+        if self.learning_rate_schedule == "ADAPTIVE_KL" and self.final_learning_rate != 1.0:
+            raise ValueError(
+                f"final_learning_rate must be 1 with learning_rate_schedule ADAPTIVE_KL (which sets the rate itself); "
+                f"got {self.final_learning_rate}"
+            )
         if self.batch_size % devices:
             raise ValueError(f"batch_size must be a multiple of the {devices} devices; got {self.batch_size}")
         if (self.batch_size * self.num_minibatches) % self.num_envs:
@@ -173,7 +183,7 @@ class PPOConfig(TrainerConfig):
         return (*super()._positive(), "desired_kl", "clipping_epsilon", "reward_scaling")
 
     def _fractions(self) -> tuple[str, ...]:
-        return "discounting", "gae_lambda"
+        return "discounting", "gae_lambda", "final_learning_rate"
 
     @property
     def steps_per_update(self) -> int:
@@ -185,6 +195,11 @@ class PPOConfig(TrainerConfig):
         """Training steps between two evaluations, as brax counts them."""
         return math.ceil(self.num_timesteps / (self.num_epochs * self.steps_per_update))
 
+    @property
+    def gradient_steps(self) -> int:
+        """Minibatch gradient steps over the run."""
+        return self.num_epochs * self.updates_per_eval * self.num_updates_per_batch * self.num_minibatches
+
 
 @dataclasses.dataclass(frozen=True)
 class SACConfig(TrainerConfig):
@@ -195,9 +210,7 @@ class SACConfig(TrainerConfig):
     num_timesteps: int = _timesteps(500_000, ", the replay prefill included")
     num_envs: int = _num_envs(128)
     learning_rate: float = _learning_rate(1e-3, " of the actor and the critic (the start of the schedule)")
-    final_learning_rate: float = setting(
-        1.0, "the actor's and critic's learning rate at the end, as a fraction of --learning-rate (linear decay)"
-    )
+    final_learning_rate: float = _final_learning_rate()
     alpha_learning_rate: float = setting(3e-4, "Adam learning rate of the temperature")
     target_entropy: float = setting(
         -1.5, "policy entropy the temperature steers toward (nats; brax's -0.5 per action; lower: less noise)"

@@ -54,9 +54,11 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
     config = run_config.trainer
     make_policy = ppo_networks.make_inference_fn(network)
     adaptive_kl = config.learning_rate_schedule == "ADAPTIVE_KL"
-    adam = optax.inject_hyperparams(optax.adam) if adaptive_kl else optax.adam
+    schedule = driver.learning_rate_schedule(config)
+    decaying = callable(schedule)
+    adam = optax.inject_hyperparams(optax.adam) if adaptive_kl or decaying else optax.adam
     clip = [optax.clip_by_global_norm(config.max_grad_norm)] if config.max_grad_norm else []
-    optimizer = optax.chain(*clip, adam(learning_rate=config.learning_rate))
+    optimizer = optax.chain(*clip, adam(learning_rate=schedule))
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,
         ppo_network=network,
@@ -113,6 +115,8 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         else:
             lr = jnp.asarray(config.learning_rate, jnp.float32)
         updates, optimizer_state = optimizer.update(grads, optimizer_state, params)
+        if decaying:  # the rate this step took
+            lr = optimizer_state[-1].hyperparams["learning_rate"]
         return (optimizer_state, optax.apply_updates(params, updates), key), {**metrics, "learning_rate": lr}
 
     def sgd_epoch(carry, _, data, normalizer):

@@ -56,8 +56,8 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
     config = run_config.trainer
     make_policy = sac_networks.make_inference_fn(network)
     alpha_optimizer = optax.adam(config.alpha_learning_rate)
-    policy_optimizer = optax.adam(learning_rate_schedule(config))
-    q_optimizer = optax.adam(learning_rate_schedule(config))
+    policy_optimizer = optax.adam(driver.learning_rate_schedule(config))
+    q_optimizer = optax.adam(driver.learning_rate_schedule(config))
     _, critic_loss, actor_loss = sac_losses.make_losses(
         network, config.reward_scaling, config.discounting, env.action_size
     )
@@ -179,15 +179,6 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
 
     evaluate = driver.policy_evaluator(make_policy, params, eval_env, config)
     return Trainer(init=init, update=update, evaluate=evaluate, params=params)
-
-
-def learning_rate_schedule(config) -> float | optax.Schedule:
-    """The actor's and critic's learning rate: constant, or linear from `learning_rate` to
-    `final_learning_rate * learning_rate` over the run's gradient steps."""
-    if config.final_learning_rate == 1.0:
-        return config.learning_rate
-    end = config.learning_rate * config.final_learning_rate
-    return optax.linear_schedule(config.learning_rate, end, config.gradient_steps)
 
 
 def temperature_loss(network: sac_networks.SACNetworks, target_entropy: float):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax import make_paper_eval, rollout, stateless
-from quadsim_jax.agents.configs import APGConfig, SACConfig
+from quadsim_jax.agents.configs import APGConfig, PPOConfig, SACConfig
 
 
 def test_the_simulator_gradient_matches_central_differences():
@@ -43,6 +43,8 @@ def test_the_simulator_gradient_matches_central_differences():
         (SACConfig(grad_updates_per_step=0), "grad_updates_per_step"),
         (SACConfig(target_entropy=float("nan")), "target_entropy"),
         (SACConfig(final_learning_rate=0.0), "final_learning_rate"),
+        (PPOConfig(final_learning_rate=1.5), "final_learning_rate"),
+        (PPOConfig(final_learning_rate=0.5, learning_rate_schedule="ADAPTIVE_KL"), "final_learning_rate must be 1"),
     ],
 )
 def test_configs_refuse_bad_fields_by_name(config, field):

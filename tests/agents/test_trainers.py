@@ -129,17 +129,23 @@ def test_make_train_is_one_jitted_train_of_a_key_vmapped_over_seeds_as_the_drive
         apg.make_train(RunConfig.default("ppo"))
 
 
-def test_sac_learning_rate_decays_linearly_to_its_final_fraction_at_the_last_gradient_step():
-    _, config = TRAINERS["sac"]
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_learning_rate_decays_linearly_to_its_final_fraction_at_the_last_gradient_step(algo):
+    trainer, config = TRAINERS[algo]
     config = config.replace(trainer={"final_learning_rate": 0.25})
-    schedule = sac.learning_rate_schedule(config.trainer)
-    lr = config.trainer.learning_rate
-    steps = config.trainer.gradient_steps
+    schedule = driver.learning_rate_schedule(config.trainer)
+    lr, steps = config.trainer.learning_rate, config.trainer.gradient_steps
     assert float(schedule(0)) == pytest.approx(lr)
     assert float(schedule(steps // 2)) == pytest.approx(lr * (1 - 0.75 * (steps // 2) / steps), rel=1e-6)
     assert float(schedule(steps)) == pytest.approx(0.25 * lr)
-    states, _ = jax.jit(sac.make_train(config))(jax.random.PRNGKey(0))
-    counts = {int(leaf) for leaf in jax.tree.leaves(states.policy_optimizer_state) if jnp.ndim(leaf) == 0}
+    states, metrics = jax.jit(trainer.make_train(config))(jax.random.PRNGKey(0))
+    optimizer = states.optimizer_state if algo == "ppo" else states.policy_optimizer_state
+    counts = {int(leaf) for leaf in jax.tree.leaves(optimizer) if jnp.ndim(leaf) == 0 and leaf.dtype == jnp.int32}
     assert counts == {steps}  # the schedule ends exactly where training does
-    default = RunConfig.default("sac").trainer
-    assert sac.learning_rate_schedule(default) == default.learning_rate  # constant: the defaults' runs unchanged
+    if algo == "ppo":  # the logged rate: the mean of the rates an update's minibatch steps took
+        per_update = config.trainer.num_updates_per_batch * config.trainer.num_minibatches
+        first = np.arange(len(metrics["learning_rate"])) * per_update
+        expected = lr * (1 - 0.75 * (first + (per_update - 1) / 2) / steps)
+        np.testing.assert_allclose(metrics["learning_rate"], expected, rtol=1e-5)
+    default = RunConfig.default(algo).trainer
+    assert driver.learning_rate_schedule(default) == default.learning_rate  # constant: the defaults' runs unchanged
