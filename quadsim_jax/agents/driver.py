@@ -130,12 +130,14 @@ def setup(config: RunConfig, devices: int):
 
 
 def learning_rate_schedule(config) -> float | Callable[[jax.Array], jax.Array]:
-    """A trainer config's learning rate: constant, or linear from `learning_rate` to
-    `final_learning_rate * learning_rate` over its `gradient_steps`."""
-    if config.final_learning_rate == 1.0:
-        return config.learning_rate
-    end = config.learning_rate * config.final_learning_rate
-    return optax.linear_schedule(config.learning_rate, end, config.gradient_steps)
+    """A PPO or SAC config's learning rate: constant, or over its `gradient_steps` linear from 0 to `learning_rate`
+    in the first `learning_rate_warmup` share, then linear to `final_learning_rate * learning_rate`."""
+    rate, steps = config.learning_rate, config.gradient_steps
+    warmup = round(config.learning_rate_warmup * steps)
+    if config.final_learning_rate == 1.0 and warmup == 0:
+        return rate
+    decay = optax.linear_schedule(rate, rate * config.final_learning_rate, steps - warmup)
+    return optax.join_schedules([optax.linear_schedule(0.0, rate, warmup), decay], [warmup]) if warmup else decay
 
 
 def validation_returns(eval_env, act: Callable, key: jax.Array, episodes: int) -> jax.Array:

@@ -40,6 +40,16 @@ def _final_learning_rate() -> Any:
     return setting(1.0, "the learning rate at the end, as a fraction of --learning-rate (a linear decay; 1: constant)")
 
 
+def _learning_rate_warmup() -> Any:
+    return setting(0.0, "share of the gradient steps over which the learning rate rises linearly from 0 (0: none)")
+
+
+def check_warmup(section: Any) -> None:
+    """Raises ValueError unless `learning_rate_warmup` is in [0, 1)."""
+    if not 0.0 <= section.learning_rate_warmup < 1.0:
+        raise ValueError(f"learning_rate_warmup must be in [0, 1); got {section.learning_rate_warmup}")
+
+
 def check_choices(section: Any) -> None:
     """Raises ValueError for a field outside its `choices` metadata."""
     for field in dataclasses.fields(section):
@@ -139,6 +149,7 @@ class PPOConfig(TrainerConfig):
     num_envs: int = _num_envs(256)
     learning_rate: float = _learning_rate(3e-3, " (the start of the schedule)")
     final_learning_rate: float = _final_learning_rate()
+    learning_rate_warmup: float = _learning_rate_warmup()
     discounting: float = setting(0.99, "discount factor per control step (50 Hz: 0.99 looks ~2 s ahead)")
     reward_scaling: float = setting(10.0, "factor on the reward seen by the learner")
     unroll_length: int = setting(10, "steps per env per rollout before an update")
@@ -159,15 +170,17 @@ class PPOConfig(TrainerConfig):
     def validate(self, devices: int) -> None:
         """Raises ValueError if the settings cannot run on `devices` devices."""
         super().validate(devices)
+        check_warmup(self)
         if self.max_grad_norm < 0:
             raise ValueError(f"max_grad_norm must be >= 0 (0: off); got {self.max_grad_norm}")
         if self.entropy_cost < 0:
             raise ValueError(f"entropy_cost must be >= 0; got {self.entropy_cost}")
-        if self.learning_rate_schedule == "ADAPTIVE_KL" and self.final_learning_rate != 1.0:
-            raise ValueError(
-                f"final_learning_rate must be 1 with learning_rate_schedule ADAPTIVE_KL (which sets the rate itself); "
-                f"got {self.final_learning_rate}"
-            )
+        for name, plain in (("final_learning_rate", 1.0), ("learning_rate_warmup", 0.0)):
+            if self.learning_rate_schedule == "ADAPTIVE_KL" and getattr(self, name) != plain:
+                raise ValueError(
+                    f"{name} must be {plain:g} with learning_rate_schedule ADAPTIVE_KL (which sets the rate itself); "
+                    f"got {getattr(self, name)}"
+                )
         if self.batch_size % devices:
             raise ValueError(f"batch_size must be a multiple of the {devices} devices; got {self.batch_size}")
         if (self.batch_size * self.num_minibatches) % self.num_envs:
@@ -211,6 +224,7 @@ class SACConfig(TrainerConfig):
     num_envs: int = _num_envs(128)
     learning_rate: float = _learning_rate(1e-3, " of the actor and the critic (the start of the schedule)")
     final_learning_rate: float = _final_learning_rate()
+    learning_rate_warmup: float = _learning_rate_warmup()
     alpha_learning_rate: float = setting(3e-4, "Adam learning rate of the temperature")
     target_entropy: float = setting(
         -1.5, "policy entropy the temperature steers toward (nats; brax's -0.5 per action; lower: less noise)"
@@ -226,6 +240,7 @@ class SACConfig(TrainerConfig):
     def validate(self, devices: int) -> None:
         """Raises ValueError if the settings cannot run on `devices` devices."""
         super().validate(devices)
+        check_warmup(self)
         if self.prefill_steps >= self.num_timesteps:
             raise ValueError(
                 f"min_replay_size must leave env steps to train on: its prefill takes {self.prefill_steps} of "

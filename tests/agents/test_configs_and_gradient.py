@@ -45,6 +45,9 @@ def test_the_simulator_gradient_matches_central_differences():
         (SACConfig(final_learning_rate=0.0), "final_learning_rate"),
         (PPOConfig(final_learning_rate=1.5), "final_learning_rate"),
         (PPOConfig(final_learning_rate=0.5, learning_rate_schedule="ADAPTIVE_KL"), "final_learning_rate must be 1"),
+        (PPOConfig(learning_rate_warmup=0.1, learning_rate_schedule="ADAPTIVE_KL"), "learning_rate_warmup must be 0"),
+        (SACConfig(learning_rate_warmup=1.0), "learning_rate_warmup"),
+        (PPOConfig(learning_rate_warmup=-0.1), "learning_rate_warmup"),
     ],
 )
 def test_configs_refuse_bad_fields_by_name(config, field):

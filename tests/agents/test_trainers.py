@@ -149,3 +149,17 @@ def test_learning_rate_decays_linearly_to_its_final_fraction_at_the_last_gradien
         np.testing.assert_allclose(metrics["learning_rate"], expected, rtol=1e-5)
     default = RunConfig.default(algo).trainer
     assert driver.learning_rate_schedule(default) == default.learning_rate  # constant: the defaults' runs unchanged
+
+
+def test_learning_rate_warms_up_linearly_from_zero_then_decays():
+    _, config = TRAINERS["ppo"]
+    trainer = config.replace(trainer={"learning_rate_warmup": 0.2, "final_learning_rate": 0.5}).trainer
+    schedule, lr, steps = driver.learning_rate_schedule(trainer), trainer.learning_rate, trainer.gradient_steps
+    warmup = round(0.2 * steps)
+    rates = np.array([float(schedule(k)) for k in range(steps + 1)])
+    closed = np.where(
+        np.arange(steps + 1) < warmup,
+        lr * np.arange(steps + 1) / warmup,
+        lr * (1 - 0.5 * (np.arange(steps + 1) - warmup) / (steps - warmup)),
+    )
+    np.testing.assert_allclose(rates, closed, rtol=1e-6, atol=1e-9)
