@@ -146,6 +146,7 @@ def train_and_evaluate(
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
     clock = time.perf_counter()
     trained = train_seeds(config, seeds, out, initial)
+    phases = {"training": time.perf_counter() - clock}
     if trained is None:
         return None
     runs, processes = trained
@@ -173,7 +174,6 @@ def train_and_evaluate(
             + " (try a lower --learning-rate or a gradient clip); the run stopped there, no results are reported, "
             f"and each seed's best finite checkpoint is in {out / 'checkpoint'}"
         )
-    phases = {"training": time.perf_counter() - clock}
     summary = {
         "train_wall_s": [run.wall_s for run in runs],
         "train_process": processes,
@@ -227,7 +227,10 @@ def evaluate_checkpoints(algo: str, folders: dict[str, list], eval_episodes: int
     kinds = [kind for kind in folders if folders[kind]]
     count = {kind: len(folders[kind]) for kind in kinds}
     seeds = max(count.values())
-    print(f"evaluating the {' and '.join(kinds)} policies of {seeds} seed(s) on the paper's test, 4 variants...")
+    print(
+        f"evaluating the {' and '.join(kinds)} policies of {seeds} seed(s) on the paper's test, 4 variants...",
+        flush=True,
+    )
     policy_of, params = checkpoint.load_population([path for kind in kinds for path in folders[kind]])
     members = evaluation.members(evaluation.evaluate_population(policy_of, params))
     label = {kind: f"{algo.upper()} {kind}" + (f" ({n} seeds)" if n > 1 else "") for kind, n in count.items()}
