@@ -112,11 +112,11 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
                 min_learning_rate=config.learning_rate_schedule_min_lr,
                 max_learning_rate=config.learning_rate_schedule_max_lr,
             )
-        else:
-            lr = jnp.asarray(config.learning_rate, jnp.float32)
         updates, optimizer_state = optimizer.update(grads, optimizer_state, params)
         if decaying:  # the rate this step took
             lr = optimizer_state[-1].hyperparams["learning_rate"]
+        elif not adaptive_kl:
+            lr = jnp.asarray(config.learning_rate, jnp.float32)
         return (optimizer_state, optax.apply_updates(params, updates), key), {**metrics, "learning_rate": lr}
 
     def sgd_epoch(carry, _, data, normalizer):

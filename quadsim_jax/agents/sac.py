@@ -56,8 +56,9 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
     config = run_config.trainer
     make_policy = sac_networks.make_inference_fn(network)
     alpha_optimizer = optax.adam(config.alpha_learning_rate)
-    policy_optimizer = optax.adam(driver.learning_rate_schedule(config))
-    q_optimizer = optax.adam(driver.learning_rate_schedule(config))
+    learning_rate = driver.learning_rate_schedule(config)
+    policy_optimizer = optax.adam(learning_rate)
+    q_optimizer = optax.adam(learning_rate)
     _, critic_loss, actor_loss = sac_losses.make_losses(
         network, config.reward_scaling, config.discounting, env.action_size
     )
