@@ -1,0 +1,111 @@
+"""gymnax-protocol trainers on the gymnax adapter, over seeds: rejax's PPO and SAC, and a purejaxrl-style PPO.
+
+`python -m benchmarks.gymnax_trainers [--seeds 5] [--quick] [--out FILE]` trains each client with its own
+defaults (rejax's, and `purejaxrl_ppo.Config`) on `make_legacy()`, every seed at once (`jax.vmap` of one
+jitted `train`), then scores each seed's deterministic policy on the paper's test (nonlinear deterministic)
+beside LQR, and writes mean, 95 % CI, worst seed, wall time and env steps per second as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks import purejaxrl_ppo
+from benchmarks.machine_info import machine
+from quadsim_jax.adapters import gymnax as gymnax_adapter
+from quadsim_jax.controllers import classical
+from quadsim_jax.evaluation import paper
+from quadsim_jax.evaluation.statistics import mean_ci
+from quadsim_jax.rollout import stateless
+
+VARIANT = "nonlinear-deterministic"
+STEPS = {"rejax_ppo": 2_000_000, "rejax_sac": 200_000, "purejaxrl_ppo": 2_000_000}
+QUICK_STEPS = {"rejax_ppo": 16_384, "rejax_sac": 4_096, "purejaxrl_ppo": 16_384}
+REJAX_SETTINGS = {"rejax_ppo": {"num_envs": 64}, "rejax_sac": {"num_envs": 16}}  # else rejax's defaults
+
+
+def _paper_rewards(policy_of, params) -> np.ndarray:
+    results = paper.evaluate_population(policy_of, params, variants=(VARIANT,), timing_repeats=1)
+    return np.asarray(results[VARIANT].metrics["total_reward"])
+
+
+def train_rejax(name: str, steps: int, seeds: int) -> tuple[np.ndarray, float]:
+    """Paper-test reward per seed and training wall seconds (compile included) of rejax's PPO or SAC."""
+    import rejax
+
+    env, params = gymnax_adapter.make_legacy()
+    algo = rejax.get_algo(name.removeprefix("rejax_")).create(
+        env=env,
+        env_params=params,
+        total_timesteps=steps,
+        eval_freq=steps,
+        skip_initial_evaluation=True,
+        **REJAX_SETTINGS[name],
+    )
+    start = time.perf_counter()
+    states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), seeds)))
+    seconds = time.perf_counter() - start
+
+    def policy_of(state):
+        act = algo.make_act(state)
+        return stateless(lambda obs: jnp.clip(act(obs, jax.random.PRNGKey(0)), -1.0, 1.0))
+
+    return _paper_rewards(policy_of, states), seconds
+
+
+def train_purejaxrl(steps: int, seeds: int) -> tuple[np.ndarray, float]:
+    """Paper-test reward per seed and training wall seconds of `purejaxrl_ppo` at its defaults."""
+    config = purejaxrl_ppo.Config(total_timesteps=steps)
+    train, network = purejaxrl_ppo.make_train(config)
+    start = time.perf_counter()
+    params, norm, _ = jax.block_until_ready(jax.vmap(train)(jax.random.split(jax.random.PRNGKey(0), seeds)))
+    seconds = time.perf_counter() - start
+    return _paper_rewards(lambda p: purejaxrl_ppo.policy(network, *p), (params, norm)), seconds
+
+
+def run(seeds: int = 5, quick: bool = False, log=print) -> dict[str, Any]:
+    """Every client's paper-test rewards over `seeds` seeds, with LQR's beside."""
+    steps = QUICK_STEPS if quick else STEPS
+    lqr = float(paper.evaluate(classical.lqr, variants=(VARIANT,), timing_repeats=1)[VARIANT].metrics["total_reward"])
+    results: dict[str, Any] = {"machine": machine(), "seeds": seeds, "quick": quick, "lqr": lqr, "trainers": {}}
+    for name, total in steps.items():
+        rewards, seconds = train_purejaxrl(total, seeds) if name == "purejaxrl_ppo" else train_rejax(name, total, seeds)
+        mean, low, high = mean_ci(rewards)
+        results["trainers"][name] = {
+            "env_steps": total,
+            "rewards": rewards.tolist(),
+            "mean": mean,
+            "ci95": [low, high],
+            "worst": float(np.min(rewards)),
+            "train_s": seconds,
+            "env_steps_per_s": total * seeds / seconds,
+        }
+        log(
+            f"{name}: {mean:.3f} [{low:.3f}, {high:.3f}] (worst {np.min(rewards):.3f}) over {seeds} seeds, "
+            f"{total} steps each in {seconds:.1f} s ({total * seeds / seconds:.0f} env steps/s); LQR {lqr:.3f}"
+        )
+    return results
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.gymnax_trainers", description=__doc__)
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per trainer, trained at once (default 5)")
+    parser.add_argument("--quick", action="store_true", help="a few thousand steps each: checks that all run")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("gymnax_trainers.json"))
+    args = parser.parse_args(argv)
+    if args.seeds < 2:
+        parser.error(f"--seeds must be at least 2 for a confidence interval; got {args.seeds}")
+    args.out.write_text(json.dumps(run(args.seeds, args.quick), indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

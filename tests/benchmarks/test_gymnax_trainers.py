@@ -1,0 +1,38 @@
+"""The purejaxrl-style PPO client of the gymnax adapter: its normaliser against numpy, and a short run that learns."""
+
+import jax
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnax")
+
+from benchmarks import gymnax_trainers, purejaxrl_ppo  # noqa: E402
+
+
+def test_normalizer_is_the_running_mean_and_variance_of_every_batch():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, (n, 6)).astype(np.float32) for n in (5, 17, 64)]
+    norm = purejaxrl_ppo.Normalizer(np.zeros(6, np.float32), np.ones(6, np.float32), np.float32(0.0))
+    for batch in batches:
+        norm = norm.update(batch)
+    stacked = np.concatenate(batches)
+    np.testing.assert_allclose(norm.mean, stacked.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(norm.var, stacked.var(0), rtol=1e-4)
+    np.testing.assert_allclose(norm(stacked), (stacked - stacked.mean(0)) / stacked.std(0), atol=1e-3)
+
+
+def test_a_short_run_of_two_seeds_at_once_learns():
+    config = purejaxrl_ppo.Config(total_timesteps=131072, num_envs=64, num_steps=32)
+    train, network = purejaxrl_ppo.make_train(config)
+    params, norm, returns = jax.vmap(train)(jax.random.split(jax.random.PRNGKey(0), 2))
+    returns = np.asarray(returns)
+    assert returns.shape == (2, config.num_updates) and np.all(np.isfinite(returns))
+    completed = returns[:, returns.min(0) < 0]  # updates after every seed finished an episode
+    assert np.all(completed[:, -1] > completed[:, 0] + abs(completed[:, 0]) / 3), completed[:, [0, -1]]
+    action = purejaxrl_ppo.policy(network, jax.tree.map(lambda x: x[0], params), jax.tree.map(lambda x: x[0], norm))
+    assert np.all(np.abs(np.asarray(action.apply((), np.ones(6, np.float32))[0])) <= 1.0)
+
+
+def test_the_cli_refuses_a_single_seed():
+    with pytest.raises(SystemExit):
+        gymnax_trainers.main(["--seeds", "1"])
