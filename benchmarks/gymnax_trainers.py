@@ -1,14 +1,19 @@
 """gymnax-protocol trainers on the gymnax adapter, over seeds: rejax's PPO and SAC, and a purejaxrl-style PPO.
 
 `python -m benchmarks.gymnax_trainers [--seeds 5] [--quick] [--out FILE]` trains each client with its own
-defaults (rejax's, and `purejaxrl_ppo.Config`) on `make_legacy()`, every seed at once (`jax.vmap` of one
+defaults (rejax's, and `purejaxrl_ppo.Config`) on `make_legacy(**TRAINING)`, every seed at once (`jax.vmap` of one
 jitted `train`), then scores each seed's deterministic policy on the paper's test (nonlinear deterministic)
 beside LQR, and writes mean, 95 % CI, worst seed, wall time and env steps per second as JSON.
+
+`TRAINING` is the training env of this package's PPO and SAC: random initial attitudes and no soft-limit
+termination (every reward is negative and termination carries no penalty, so a terminating env teaches an agent to
+spin up and end its episodes early).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import time
@@ -21,12 +26,14 @@ import numpy as np
 from benchmarks import purejaxrl_ppo
 from benchmarks.machine_info import machine
 from quadsim_jax.adapters import gymnax as gymnax_adapter
+from quadsim_jax.agents.configs import TRAIN_ENVS
 from quadsim_jax.controllers import classical
 from quadsim_jax.evaluation import paper
 from quadsim_jax.evaluation.statistics import mean_ci
 from quadsim_jax.rollout import stateless
 
 VARIANT = "nonlinear-deterministic"
+TRAINING = dataclasses.asdict(TRAIN_ENVS["ppo"])
 STEPS = {"rejax_ppo": 2_000_000, "rejax_sac": 200_000, "purejaxrl_ppo": 2_000_000}
 QUICK_STEPS = {"rejax_ppo": 16_384, "rejax_sac": 4_096, "purejaxrl_ppo": 16_384}
 REJAX_SETTINGS = {"rejax_ppo": {"num_envs": 64}, "rejax_sac": {"num_envs": 16}}  # else rejax's defaults
@@ -41,7 +48,7 @@ def train_rejax(name: str, steps: int, seeds: int) -> tuple[np.ndarray, float]:
     """Paper-test reward per seed and training wall seconds (compile included) of rejax's PPO or SAC."""
     import rejax
 
-    env, params = gymnax_adapter.make_legacy()
+    env, params = gymnax_adapter.make_legacy(**TRAINING)
     algo = rejax.get_algo(name.removeprefix("rejax_")).create(
         env=env,
         env_params=params,
@@ -54,17 +61,29 @@ def train_rejax(name: str, steps: int, seeds: int) -> tuple[np.ndarray, float]:
     states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), seeds)))
     seconds = time.perf_counter() - start
 
-    def policy_of(state):
-        act = algo.make_act(state)
-        return stateless(lambda obs: jnp.clip(act(obs, jax.random.PRNGKey(0)), -1.0, 1.0))
+    return _paper_rewards(lambda state: _mean_action_policy(algo, state), states), seconds
 
-    return _paper_rewards(policy_of, states), seconds
+
+def _mean_action_policy(algo, state):
+    """rejax's actor as a deterministic `Policy`: its Gaussian's mean (tanh-squashed for SAC), clipped.
+
+    rejax's own `make_act` samples (its evaluation is stochastic), and a fixed key would add a constant offset.
+    """
+    squash = jnp.tanh if type(algo).__name__ == "SAC" else (lambda a: a)
+
+    def act(obs):
+        if getattr(algo, "normalize_observations", False):
+            obs = algo.normalize_obs(state.obs_rms_state, obs)
+        mean = algo.actor.apply(state.actor_ts.params, obs[None], method=lambda m, o: m._action_dist(o).mean())
+        return jnp.clip(squash(mean[0]), -1.0, 1.0)
+
+    return stateless(act)
 
 
 def train_purejaxrl(steps: int, seeds: int) -> tuple[np.ndarray, float]:
     """Paper-test reward per seed and training wall seconds of `purejaxrl_ppo` at its defaults."""
     config = purejaxrl_ppo.Config(total_timesteps=steps)
-    train, network = purejaxrl_ppo.make_train(config)
+    train, network = purejaxrl_ppo.make_train(config, **TRAINING)
     start = time.perf_counter()
     params, norm, _ = jax.block_until_ready(jax.vmap(train)(jax.random.split(jax.random.PRNGKey(0), seeds)))
     seconds = time.perf_counter() - start

@@ -7,7 +7,9 @@ import textwrap
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
+BRAX_RECIPE = "from brax.training.agents"
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -29,11 +31,14 @@ def test_api_snippet_runs_and_its_pd_controller_reduces_the_error():
 
 
 def test_every_other_python_snippet_runs_as_written():
+    """The brax recipe needs brax's own trainers (jax < 0.10): `tests/adapters/test_brax.py` runs it there."""
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     others = [textwrap.dedent(block) for block in blocks if "quadsim_jax.make(" not in block]
-    assert others
+    assert others and any(BRAX_RECIPE in block for block in others)
     ran_workers = False
-    for block in others:
+    for block in (block for block in others if BRAX_RECIPE not in block):
+        if "import rejax" in block:
+            pytest.importorskip("rejax")
         namespace: dict = {"__name__": "__main__"}  # as a script run with python, which the snippets are
         exec(compile(block, str(README), "exec"), namespace)
         if "venv" in namespace:  # the SB3 worker-process example
