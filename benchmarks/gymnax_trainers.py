@@ -34,9 +34,13 @@ from quadsim_jax.rollout import stateless
 
 VARIANT = "nonlinear-deterministic"
 TRAINING = dataclasses.asdict(TRAIN_ENVS["ppo"])
-STEPS = {"rejax_ppo": 2_000_000, "rejax_sac": 200_000, "purejaxrl_ppo": 2_000_000}
-QUICK_STEPS = {"rejax_ppo": 16_384, "rejax_sac": 4_096, "purejaxrl_ppo": 16_384}
-REJAX_SETTINGS = {"rejax_ppo": {"num_envs": 64}, "rejax_sac": {"num_envs": 16}}  # else rejax's defaults
+# client -> (env steps per seed, quick env steps, rejax's algorithm and the settings it is given, else rejax's defaults)
+CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None]] = {
+    "rejax_ppo": (2_000_000, 16_384, ("ppo", {"num_envs": 64})),
+    "rejax_ppo_normalized": (2_000_000, 16_384, ("ppo", {"num_envs": 64, "normalize_observations": True})),
+    "rejax_sac": (200_000, 4_096, ("sac", {"num_envs": 16})),
+    "purejaxrl_ppo": (2_000_000, 16_384, None),
+}
 
 
 def _paper_rewards(policy_of, params) -> np.ndarray:
@@ -44,18 +48,18 @@ def _paper_rewards(policy_of, params) -> np.ndarray:
     return np.asarray(results[VARIANT].metrics["total_reward"])
 
 
-def train_rejax(name: str, steps: int, seeds: int) -> tuple[np.ndarray, float]:
+def train_rejax(name: str, settings: dict[str, Any], steps: int, seeds: int) -> tuple[np.ndarray, float]:
     """Paper-test reward per seed and training wall seconds (compile included) of rejax's PPO or SAC."""
     import rejax
 
     env, params = gymnax_adapter.make_legacy(**TRAINING)
-    algo = rejax.get_algo(name.removeprefix("rejax_")).create(
+    algo = rejax.get_algo(name).create(
         env=env,
         env_params=params,
         total_timesteps=steps,
         eval_freq=steps,
         skip_initial_evaluation=True,
-        **REJAX_SETTINGS[name],
+        **settings,
     )
     start = time.perf_counter()
     states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), seeds)))
@@ -90,13 +94,16 @@ def train_purejaxrl(steps: int, seeds: int) -> tuple[np.ndarray, float]:
     return _paper_rewards(lambda p: purejaxrl_ppo.policy(network, *p), (params, norm)), seconds
 
 
-def run(seeds: int = 5, quick: bool = False, log=print) -> dict[str, Any]:
-    """Every client's paper-test rewards over `seeds` seeds, with LQR's beside."""
-    steps = QUICK_STEPS if quick else STEPS
+def run(seeds: int = 5, quick: bool = False, clients=tuple(CLIENTS), log=print) -> dict[str, Any]:
+    """The named clients' paper-test rewards over `seeds` seeds, with LQR's beside."""
     lqr = float(paper.evaluate(classical.lqr, variants=(VARIANT,), timing_repeats=1)[VARIANT].metrics["total_reward"])
     results: dict[str, Any] = {"machine": machine(), "seeds": seeds, "quick": quick, "lqr": lqr, "trainers": {}}
-    for name, total in steps.items():
-        rewards, seconds = train_purejaxrl(total, seeds) if name == "purejaxrl_ppo" else train_rejax(name, total, seeds)
+    for name in clients:
+        full, short, rejax_algo = CLIENTS[name]
+        total = short if quick else full
+        rewards, seconds = (
+            train_purejaxrl(total, seeds) if rejax_algo is None else train_rejax(*rejax_algo, total, seeds)
+        )
         mean, low, high = mean_ci(rewards)
         results["trainers"][name] = {
             "env_steps": total,
@@ -118,11 +125,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.gymnax_trainers", description=__doc__)
     parser.add_argument("--seeds", type=int, default=5, help="seeds per trainer, trained at once (default 5)")
     parser.add_argument("--quick", action="store_true", help="a few thousand steps each: checks that all run")
+    parser.add_argument("--clients", default=",".join(CLIENTS), help=f"comma-separated, of {', '.join(CLIENTS)}")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("gymnax_trainers.json"))
     args = parser.parse_args(argv)
     if args.seeds < 2:
         parser.error(f"--seeds must be at least 2 for a confidence interval; got {args.seeds}")
-    args.out.write_text(json.dumps(run(args.seeds, args.quick), indent=2))
+    clients = tuple(args.clients.split(","))
+    unknown = sorted(set(clients) - set(CLIENTS))
+    if unknown:
+        parser.error(f"--clients must be among {', '.join(CLIENTS)}; got {', '.join(unknown)}")
+    args.out.write_text(json.dumps(run(args.seeds, args.quick, clients), indent=2))
     print(f"wrote {args.out}")
 
 

@@ -36,3 +36,8 @@ def test_a_short_run_of_two_seeds_at_once_learns():
 def test_the_cli_refuses_a_single_seed():
     with pytest.raises(SystemExit):
         gymnax_trainers.main(["--seeds", "1"])
+
+
+def test_the_cli_names_the_clients_it_knows():
+    with pytest.raises(SystemExit):
+        gymnax_trainers.main(["--clients", "rejax_ppo,dqn"])
