@@ -212,3 +212,16 @@ def test_rejax_ppo_trains_on_the_legacy_step():
     assert returns.shape == (5, 128) and np.all((np.asarray(lengths) >= 1) & (np.asarray(lengths) <= 250))
     start, end = np.asarray(returns).mean(1)[[0, -1]]
     assert end > start + abs(start) / 3, (start, end)
+
+
+def test_rejax_sac_trains_on_the_training_env():
+    """rejax's SAC with its own networks, no soft-limit termination: 32 k steps raise its return (about -94 to -80)."""
+    rejax = pytest.importorskip("rejax")
+    env, params = adapter.make_legacy(terminate_on_soft_limit=False, random_initial_attitude=True)
+    algo = rejax.SAC.create(
+        env=env, env_params=params, total_timesteps=32768, eval_freq=8192, num_envs=16, fill_buffer=2048
+    )
+    _, (lengths, returns) = jax.jit(algo.train)(jax.random.PRNGKey(0))
+    assert returns.shape == (5, 128) and np.all(np.asarray(lengths) == 250), "no termination: every episode is whole"
+    start, end = np.asarray(returns).mean(1)[[0, -1]]
+    assert end > start + abs(start) / 10, (start, end)
