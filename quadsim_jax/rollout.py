@@ -34,6 +34,22 @@ def stateless(fn: Callable[[jax.Array], jax.Array]) -> Policy:
     return Policy(init=lambda key: (), apply=lambda state, obs: (fn(obs), state))
 
 
+def from_inference(inference: Callable[[jax.Array, jax.Array], tuple[jax.Array, Any]], deterministic: bool) -> Policy:
+    """Wraps brax's `inference(obs, key) -> (action, extras)` as a `Policy`.
+
+    Deterministic: the key is unused (the mean action). Stochastic: each step draws its noise from a key the
+    policy state carries, seeded by `Policy.init`.
+    """
+    if deterministic:
+        return stateless(lambda obs: inference(obs, jax.random.PRNGKey(0))[0])
+
+    def apply(key, obs):
+        key, sample = jax.random.split(key)
+        return inference(obs, sample)[0], key
+
+    return Policy(init=lambda key: key, apply=apply)
+
+
 @struct.dataclass
 class Trajectory:
     """An episode's history; time-indexed fields have T + 1 entries (t = 0 included), step fields T."""

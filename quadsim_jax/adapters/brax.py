@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.env import EnvState, QuadSimEnv, make, select
-from quadsim_jax.rollout import Policy, stateless
+from quadsim_jax.rollout import Policy, from_inference
 
 # isort: split
 from brax.envs.base import Env, State, Wrapper
@@ -206,7 +206,7 @@ def training_kwargs(algo: str, **overrides: Any) -> dict[str, Any]:
     The settings are `PPOConfig` / `SACConfig`'s defaults under brax's names (brax's SAC fixes its temperature's
     rate and target entropy itself, to the same values); `overrides` replace any keyword (`seed`, `num_timesteps`).
     """
-    from quadsim_jax.agents import checkpoint, driver, networks
+    from quadsim_jax.agents import checkpoint, driver
     from quadsim_jax.agents.configs import RunConfig
 
     if algo not in TRAIN_ARGUMENTS:
@@ -219,14 +219,13 @@ def training_kwargs(algo: str, **overrides: Any) -> dict[str, Any]:
         eval_env=eval_env,
         episode_length=env.episode_length,
         wrap_env_fn=wrap_for_training,
-        network_factory=checkpoint.network_factory(algo, **networks.factory_kwargs(config.network)),
+        network_factory=checkpoint.config_network_factory(config),
         seed=0,
     )
     return {**kwargs, **overrides}
 
 
 def policy(make_policy: Callable[..., Any], params: Any, deterministic: bool = True) -> Policy:
-    """The `quadsim_jax.Policy` of brax's `make_policy(params)`, as `ppo.train` and `sac.train` return them."""
-    act = make_policy(params, deterministic=deterministic)
-    key = jax.random.PRNGKey(0)  # unused by the deterministic policy's mean action
-    return stateless(lambda obs: act(obs, key)[0])
+    """The `quadsim_jax.Policy` of brax's `make_policy(params)`, as `ppo.train` and `sac.train` return them (the
+    mean action by default; a stochastic one draws its noise from the key given to `Policy.init`)."""
+    return from_inference(make_policy(params, deterministic=deterministic), deterministic)

@@ -27,7 +27,7 @@ from quadsim_jax import _brax_compat
 from quadsim_jax.agents import networks as network_lib
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE
-from quadsim_jax.rollout import Policy, stateless
+from quadsim_jax.rollout import Policy, from_inference
 
 # isort: split
 from brax.training import checkpoint as _brax_checkpoint
@@ -257,15 +257,7 @@ def load_policy(path: str | pathlib.Path, deterministic: bool = True) -> Policy:
 
 def make_policy(algo: str, networks: Any, params: AgentParams, deterministic: bool = True) -> Policy:
     """The `quadsim_jax.Policy` of `algo`'s networks at `params` (see `load_policy`)."""
-    inference = make_inference(algo, networks, params, deterministic)
-    if deterministic:
-        return stateless(lambda obs: inference(obs, jax.random.PRNGKey(0))[0])
-
-    def apply(key, obs):
-        key, sample = jax.random.split(key)
-        return inference(obs, sample)[0], key
-
-    return Policy(init=lambda key: key, apply=apply)
+    return from_inference(make_inference(algo, networks, params, deterministic), deterministic)
 
 
 def load_population(paths, deterministic: bool = True) -> tuple[Callable[[AgentParams], Policy], AgentParams]:

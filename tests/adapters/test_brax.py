@@ -163,6 +163,9 @@ def test_brax_own_trainers_run_the_recipe_and_give_an_odd_policy(algo):
     minus, _ = act.apply((), -obs)
     np.testing.assert_allclose(np.asarray(minus), -np.asarray(a), atol=1e-6)  # the odd policy: no torque offset
     assert np.all(np.abs(np.asarray(a)) <= 1.0) and np.any(np.abs(np.asarray(a)) > 0)
+    sampled = policy(make_policy, params, deterministic=False)
+    draws = [np.asarray(sampled.apply(sampled.init(jax.random.PRNGKey(k)), obs)[0]) for k in range(2)]
+    assert not np.allclose(draws[0], draws[1]), "a stochastic policy draws its noise from its own key"
 
 
 @pytest.mark.slow
