@@ -21,6 +21,7 @@ evaluates every agent and alone writes the study.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 import shlex
 import time
@@ -29,9 +30,10 @@ from typing import Any
 import jax
 import numpy as np
 
-from quadsim_jax import evaluation
+from quadsim_jax import evaluation, scenarios
 from quadsim_jax.agents import checkpoint, driver
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
+from quadsim_jax.config import EnvConfig
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
@@ -52,6 +54,26 @@ HEADLINE = "nonlinear-deterministic"  # the variant whose metrics study.json rep
 TABLE3_VARIANT = "linear-deterministic"  # the paper's Table 3: this variant, its signal metrics on phi
 BASELINE = "LQR"
 POLICIES = ("best", "final")
+CONTROLLER_DEFAULTS = "PID,LQR,LQG,MPC"  # the nominal study's; a scenario study adds NMPC, the model-based bound
+STRUCTURED = ("NMPC",)  # the controllers whose model has a scenario's lag, delay and saturation
+
+
+@dataclasses.dataclass(frozen=True)
+class Battery:
+    """The episodes `battery` runs: the paper's variants with extra env keywords, stored under `names`."""
+
+    variants: tuple[str, ...]
+    env_kwargs: dict[str, Any]
+    names: tuple[str, ...]  # one per variant: the keys of the results
+    headline: str  # the name whose metrics and responses lead
+    table3: str  # the name whose signal metrics on phi make Table 3
+
+    @classmethod
+    def of(cls, scenario: scenarios.Scenario) -> Battery:
+        """The nominal study's four variants, or a scenario's own env under its name."""
+        if scenario.name == scenarios.NOMINAL:
+            return cls(evaluation.ALL_VARIANTS, {}, evaluation.ALL_VARIANTS, HEADLINE, TABLE3_VARIANT)
+        return cls((scenario.variant,), scenario.env_kwargs, (scenario.name,), scenario.name, scenario.name)
 
 
 def build_parser(command: str = "study") -> argparse.ArgumentParser:
@@ -63,7 +85,16 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
     parser.add_argument("--seeds", type=int, default=5, help="independent trainings per algorithm")
     parser.add_argument("--seed", type=int, default=0, help="first training seed")
     parser.add_argument(
-        "--controllers", default="PID,LQR,LQG,MPC", help=f"classical controllers among {', '.join(CONTROLLERS)}"
+        "--controllers",
+        default=None,
+        help=f"classical controllers among {', '.join(CONTROLLERS)} (default: {CONTROLLER_DEFAULTS}, and NMPC "
+        "with --scenarios)",
+    )
+    parser.add_argument(
+        "--scenarios",
+        default=None,
+        help=f"scenarios beyond the paper among {', '.join(scenarios.NAMES)}, or all: each trains and evaluates "
+        "every agent on its own env (opt-in; the nominal study always runs and stays the top level)",
     )
     parser.add_argument("--episodes", type=int, default=100, help="robust-battery episodes per variant")
     parser.add_argument(
@@ -180,29 +211,41 @@ def chosen_checkpoints(metrics: dict[str, Any], policy: str, folder: pathlib.Pat
     return kind, [str(folder / path) for path in paths]  # an absolute path (an older run's) stays as it is
 
 
-def battery(name: str, agent, args, folder: pathlib.Path) -> dict[str, Any]:
-    """Paper's test and robust battery of a classical controller or of a learned agent's checkpoints (a list of
-    folders, one per seed, evaluated in one program per variant), cached in `folder/<name>.json`."""
+def battery(name: str, agent, args, folder: pathlib.Path, episodes: Battery) -> dict[str, Any]:
+    """Paper's test and robust battery of a classical controller (designed on the nominal model:
+    `scenarios.nominal_design`) or of a learned agent's checkpoints (a list of folders, one per seed, evaluated
+    in one program per variant), cached in `folder/<name>.json`."""
     path = folder / f"{name}.json"
     if path.is_file():
         return read_json(path)
     key = jax.random.PRNGKey(args.eval_seed)
+    where = {"variants": episodes.variants, "env_kwargs": episodes.env_kwargs}
     if isinstance(agent, list):
         policy_of, params = checkpoint.load_population(agent)
-        paper = evaluation.evaluate_population(policy_of, params, key, timing_repeats=1)
-        robust = evaluation.evaluate_robust_population(policy_of, params, key, args.episodes)
+        paper = evaluation.evaluate_population(policy_of, params, key, timing_repeats=1, **where)
+        robust = evaluation.evaluate_robust_population(policy_of, params, key, args.episodes, **where)
         members = list(zip(evaluation.members(paper), evaluation.members(robust)))
     else:
+        structure = name in STRUCTURED
+        design = lambda env: agent(scenarios.nominal_design(env, structure))  # noqa: E731
         members = [
-            (evaluation.evaluate(agent, key, timing_repeats=1), evaluation.evaluate_robust(agent, key, args.episodes))
+            (
+                evaluation.evaluate(design, key, timing_repeats=1, **where),
+                evaluation.evaluate_robust(design, key, args.episodes, **where),
+            )
         ]
+    named = dict(zip(episodes.variants, episodes.names))
+    lead = episodes.variants[episodes.names.index(episodes.headline)]
     result = {
         "paper": [
-            {v: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in p.items()} for p, _ in members
+            {named[v]: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in p.items()}
+            for p, _ in members
         ],
-        "robust": [{v: np.asarray(r.metrics["total_reward"]).tolist() for v, r in b.items()} for _, b in members],
-        "responses": [np.asarray(p[HEADLINE].trajectory.x).tolist() for p, _ in members],
-        "time": np.asarray(members[0][0][HEADLINE].trajectory.time).tolist(),
+        "robust": [
+            {named[v]: np.asarray(r.metrics["total_reward"]).tolist() for v, r in b.items()} for _, b in members
+        ],
+        "responses": [np.asarray(p[lead].trajectory.x).tolist() for p, _ in members],
+        "time": np.asarray(members[0][0][lead].trajectory.time).tolist(),
     }
     folder.mkdir(parents=True, exist_ok=True)
     write_json(path, result, indent=None)
@@ -219,34 +262,39 @@ def _summary(values, metric: str) -> dict:
     return statistics.summary(values, bounds=BOUNDS[metric])
 
 
-def agent_summary(kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None) -> dict:
+def agent_summary(
+    kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None, episodes: Battery
+) -> dict:
     """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
-    paper = {m: _summary([p[HEADLINE][m] for p in runs["paper"]], m) for m in METRICS}
-    by_variant = {
-        v: {m: _summary([p[v][m] for p in runs["paper"]], m) for m in METRICS} for v in evaluation.ALL_VARIANTS
-    }
-    per_seed = [np.concatenate([r[v] for v in evaluation.ALL_VARIANTS]) for r in runs["robust"]]
-    base = np.concatenate([baseline["robust"][0][v] for v in evaluation.ALL_VARIANTS])
-    if kind == "learned":
-        mean, low, high = statistics.mean_ci([np.mean(s) for s in per_seed])
-    else:
-        mean, low, high = statistics.mean_ci(per_seed[0])
+    paper = {m: _summary([p[episodes.headline][m] for p in runs["paper"]], m) for m in METRICS}
+    by_variant = {v: {m: _summary([p[v][m] for p in runs["paper"]], m) for m in METRICS} for v in episodes.names}
+    per_seed = [np.concatenate([r[v] for v in episodes.names]) for r in runs["robust"]]
+    base = np.concatenate([baseline["robust"][0][v] for v in episodes.names])
+    over = [np.mean(s) for s in per_seed] if kind == "learned" else per_seed[0]  # the unit of the interval
+    gaps = [np.mean(s - base) for s in per_seed] if kind == "learned" else per_seed[0] - base
     pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))
     return {
         "kind": kind,
-        "variant": HEADLINE,
-        "table3_variant": TABLE3_VARIANT,
+        "variant": episodes.headline,
+        "table3_variant": episodes.table3,
         "paper_test": paper,
         "paper_test_by_variant": by_variant,
-        "table3": {m: _summary([p[TABLE3_VARIANT][table3_key(m)] for p in runs["paper"]], m) for m in METRICS},
+        "table3": {m: _summary([p[episodes.table3][table3_key(m)] for p in runs["paper"]], m) for m in METRICS},
         "robust": {
             "episodes": int(base.size),
-            "total_reward": {"mean": mean, "ci95": [low, high]},
+            "total_reward": _interval(over, BOUNDS["total_reward"]),
+            "difference_to_lqr": _interval(gaps),
             "p_beats_lqr": statistics.probability_of_improvement(*pairs),
             "p_beats_lqr_ci95": list(statistics.paired_bootstrap_ci(*pairs)),
         },
         "train_seconds": train_seconds,
     }
+
+
+def _interval(values, bounds: tuple[float, float] = (-np.inf, np.inf)) -> dict[str, Any]:
+    """`{"mean", "ci95"}`: the mean and Student-t 95 % CI of `values`, the interval within `bounds`."""
+    mean, low, high = statistics.mean_ci(values)
+    return {"mean": mean, "ci95": [float(np.clip(low, *bounds)), float(np.clip(high, *bounds))]}
 
 
 def main(command: str = "study", argv: list[str] | None = None) -> int:
@@ -260,7 +308,64 @@ def _main(command: str, argv: list[str] | None) -> int:
         return _run(command, args)
 
 
+def scenario_config(config: RunConfig, scenario: scenarios.Scenario) -> RunConfig:
+    """`config` training on `scenario`'s env: its settings over the training env's."""
+    fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    env = {k: v for k, v in scenario.settings.items() if k in fields}
+    return config.replace(env=env, env_params={k: v for k, v in scenario.settings.items() if k not in fields})
+
+
+def chosen_scenarios(text: str | None) -> tuple[scenarios.Scenario, ...]:
+    """The scenarios `--scenarios` names, the nominal one first (it always runs); nominal alone for None."""
+    if text is None:
+        return (scenarios.get(scenarios.NOMINAL),)
+    try:
+        chosen = scenarios.select("all" if text.strip() == "all" else split_list(text))
+    except ValueError as error:
+        raise UsageError(f"--scenarios: {error}") from None
+    return (scenarios.get(scenarios.NOMINAL), *(s for s in chosen if s.name != scenarios.NOMINAL))
+
+
+def study_scenario(
+    episodes: Battery, configs: dict[str, RunConfig], args, controllers: list[str], folder: pathlib.Path, clock: Clock
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Trains every algorithm of `configs` into `folder` and evaluates every agent and LQR on `episodes`:
+    `(agents, runs)`, the study.json entries and the raw batteries (for the figure)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    check_settings(args, configs, folder)
+    names = list(dict.fromkeys([BASELINE, *controllers]))
+    where = "" if episodes.headline == HEADLINE else f" under {episodes.headline}"
+    classical = {}
+    for name in names:
+        clock.say(f"evaluating {name}{where} on the paper's test and {args.episodes} x {len(episodes.names)} episodes")
+        classical[name] = battery(name, CONTROLLERS[name], args, folder / "classical", episodes)
+        clock.tick()
+    learned, seconds, policies = {}, {}, {}
+    for algo, config in configs.items():
+        clock.say(f"training {algo}{where} ({args.seeds} seeds)")
+        metrics = train_algo(config, args, folder / algo)
+        seconds[algo] = train_seconds(metrics)
+        clock.tick()
+        policies[algo], folders = chosen_checkpoints(metrics, args.policy, folder / algo)
+        clock.say(f"evaluating {algo}'s {args.seeds} {policies[algo]} policies{where}")
+        learned[algo] = battery(f"evaluation_{policies[algo]}", folders, args, folder / algo, episodes)
+        clock.tick()
+    baseline = classical[BASELINE]
+    agents = {
+        algo: {**agent_summary("learned", run, baseline, seconds[algo], episodes), "policy": policies[algo]}
+        for algo, run in learned.items()
+    }
+    agents.update({n: agent_summary("classical", classical[n], baseline, None, episodes) for n in controllers})
+    return agents, {**learned, **{n: classical[n] for n in controllers}}
+
+
+def default_controllers(scenarios_flag: str | None) -> str:
+    """`--controllers` when not given: the nominal study's, with NMPC for a study of scenarios."""
+    return CONTROLLER_DEFAULTS if scenarios_flag is None else f"{CONTROLLER_DEFAULTS},NMPC"
+
+
 def _run(command: str, args) -> int:
+    args.controllers = args.controllers or default_controllers(args.scenarios)
     algos = split_list(args.algos)
     controllers = split_list(args.controllers)
     if any(a not in ALGORITHMS for a in algos):
@@ -273,6 +378,7 @@ def _run(command: str, args) -> int:
         raise UsageError(
             f"--seeds and --episodes must be at least 2 for an interval; got {args.seeds}, {args.episodes}"
         )
+    chosen = chosen_scenarios(args.scenarios)
     train_args: dict[str, list[str]] = {a: [] for a in algos}
     for item in args.train_args:
         algo, equals, text = item.partition("=")
@@ -282,46 +388,45 @@ def _run(command: str, args) -> int:
             train_args[algo] += shlex.split(text)
         except ValueError as error:
             raise UsageError(f"--train-args {item!r}: {error}") from None
-    configs = {algo: run_config(algo, args, train_args[algo]) for algo in algos}  # bad flags fail before training
+    nominal = {algo: run_config(algo, args, train_args[algo]) for algo in algos}  # bad flags fail before training
+    configs = {s.name: {a: scenario_config(c, s) for a, c in nominal.items()} for s in chosen}
     flags.use_compilation_cache(args.compilation_cache)
     out = pathlib.Path(distributed.broadcast(str(run_folder(args.out, command))))  # process 0's folder
-    names = list(dict.fromkeys([BASELINE, *controllers]))
+    folders = {s.name: out if s.name == scenarios.NOMINAL else out / "scenarios" / s.name for s in chosen}
     if not distributed.is_main():  # trains its share of every algorithm's seeds; process 0 does the rest
-        clock, seeds = Clock(len(algos)), [args.seed + i for i in range(args.seeds)]
-        for algo in algos:
-            clock.say(f"training {algo}{distributed.describe(seeds)}")
-            train_algo(configs[algo], args, out / algo)
-            clock.tick()
+        clock, seeds = Clock(len(algos) * len(chosen)), [args.seed + i for i in range(args.seeds)]
+        for scenario in chosen:
+            for algo, config in configs[scenario.name].items():
+                clock.say(f"training {algo} ({scenario.name}){distributed.describe(seeds)}")
+                train_algo(config, args, folders[scenario.name] / algo)
+                clock.tick()
         clock.say("done; process 0 evaluates the agents and writes the study")
         return 0
     lock_folder(out)
-    check_settings(args, configs, out)
-    clock = Clock(2 * len(algos) + len(names))
-    classical = {}
-    for name in names:
-        clock.say(f"evaluating {name} on the paper's test and {args.episodes} x 4 robust episodes")
-        classical[name] = battery(name, CONTROLLERS[name], args, out / "classical")
-        clock.tick()
-    learned, seconds, policies = {}, {}, {}
-    for algo in algos:
-        clock.say(f"training {algo} ({args.seeds} seeds)")
-        metrics = train_algo(configs[algo], args, out / algo)
-        seconds[algo] = train_seconds(metrics)
-        clock.tick()
-        policies[algo], folders = chosen_checkpoints(metrics, args.policy, out / algo)
-        clock.say(f"evaluating {algo}'s {args.seeds} {policies[algo]} policies")
-        learned[algo] = battery(f"evaluation_{policies[algo]}", folders, args, out / algo)
-        clock.tick()
-    agents = {
-        algo: {**agent_summary("learned", learned[algo], classical[BASELINE], seconds[algo]), "policy": policies[algo]}
-        for algo in algos
+    clock = Clock(len(chosen) * (2 * len(algos) + len(set([BASELINE, *controllers]))))
+    results = {
+        s.name: study_scenario(Battery.of(s), configs[s.name], args, controllers, folders[s.name], clock)
+        for s in chosen
     }
-    agents.update({n: agent_summary("classical", classical[n], classical[BASELINE], None) for n in controllers})
-    settings = {**vars(args), "train_configs": {algo: configs[algo].to_dict() for algo in algos}}
+    agents, runs = results[scenarios.NOMINAL]
+    settings = {**vars(args), "train_configs": {algo: config.to_dict() for algo, config in nominal.items()}}
     study = {"settings": settings, "agents": agents}
+    if args.scenarios is not None:
+        study["scenarios"] = {
+            s.name: {
+                "title": s.title,
+                "description": s.description,
+                "settings": dict(s.settings),
+                "structured_controllers": [n for n in controllers if n in STRUCTURED],
+                "agents": results[s.name][0],
+            }
+            for s in chosen
+        }
     write_json(out / "study.json", study)
     study_report.write_markdown(study, out / "study.md")
-    study_report.write_figure(study, {**learned, **{n: classical[n] for n in controllers}}, out / "study.png")
+    study_report.write_figure(study, runs, out / "study.png")
+    if "scenarios" in study:
+        study_report.write_scenarios_figure(study, out / "scenarios.png")
     clock.say(f"done; {out / 'study.md'}")
     print((out / "study.md").read_text())
     return 0

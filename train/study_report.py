@@ -1,4 +1,5 @@
-"""The study's report: `study.md` (Table 3 with intervals beside the paper's rows) and `study.png`."""
+"""The study's report: `study.md` (Table 3 with intervals beside the paper's rows, then the scenarios' tables),
+`study.png` and, for a study of scenarios, `scenarios.png`."""
 
 from __future__ import annotations
 
@@ -122,7 +123,57 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
             f"| {name} | {agent['kind']} | {_cell(robust['total_reward'])} | {robust['p_beats_lqr']:.3f} "
             f"{_interval(robust['p_beats_lqr_ci95'])} | {seconds} |"
         )
+    if "scenarios" in study:
+        lines += _scenario_sections(study["scenarios"])
     path.write_text("\n".join(lines) + "\n")
+
+
+def _scenario_sections(scenarios: dict[str, Any]) -> list[str]:
+    """The summary table (scenarios by agents) and one table per scenario."""
+    names = list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
+    lines = [
+        "",
+        "## Scenarios: where LQR's assumptions break",
+        "",
+        "Every agent trains (learned) on the scenario's env; every classical controller is designed once on the "
+        "nominal model (it knows the scenario's noise, not its model error, lag, delay or saturation), except that "
+        "the controllers listed as structured have the scenario's lag, delay and saturation in their model. Cells: "
+        "the robust battery's total reward (mean over seeds, or episodes for a classical controller) and the paired "
+        "probability of beating LQR.",
+        "",
+        "| scenario | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for scenario in scenarios.values():
+        cells = []
+        for name in names:
+            robust = scenario["agents"].get(name, {}).get("robust")
+            cells.append("" if robust is None else f"{robust['total_reward']['mean']:.4g}; {robust['p_beats_lqr']:.2f}")
+        lines.append(f"| {scenario['title']} | " + " | ".join(cells) + " |")
+    for key, scenario in scenarios.items():
+        structured = ", ".join(scenario["structured_controllers"]) or "none"
+        first = next(iter(scenario["agents"].values()))
+        lines += [
+            "",
+            f"### {scenario['title']} (`{key}`): {scenario['description']}",
+            "",
+            f"Settings: `{scenario['settings']}`; structured controllers: {structured}; robust battery: "
+            f"{first['robust']['episodes']} episodes, the same for every agent. Paper's test: the "
+            f"{first['variant']} env. Difference to LQR: the paired difference of total reward, mean [95 % t CI] "
+            "over seeds (learned) or episodes (classical).",
+            "",
+            "| agent | kind | paper's test | robust battery | difference to LQR | P(beats LQR) | training (s) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, agent in scenario["agents"].items():
+            robust = agent["robust"]
+            seconds = "" if agent["train_seconds"] is None else f"{agent['train_seconds']:.0f}"
+            lines.append(
+                f"| {name} | {agent['kind']} | {_cell(agent['paper_test']['total_reward'])} | "
+                f"{_cell(robust['total_reward'])} | {_cell(robust['difference_to_lqr'])} | "
+                f"{robust['p_beats_lqr']:.3f} {_interval(robust['p_beats_lqr_ci95'])} | {seconds} |"
+            )
+    return lines
 
 
 def _interval(bounds) -> str:
@@ -159,4 +210,32 @@ def write_figure(study: dict[str, Any], runs: dict[str, dict[str, Any]], path: p
     right.grid(alpha=0.3)
     variant = next(iter(study["agents"].values()))["variant"]
     fig.suptitle(f"The paper's step test ({variant}): study of {study['settings']['seeds']} seeds per learned agent")
+    figures.save(fig, path)
+
+
+def write_scenarios_figure(study: dict[str, Any], path: pathlib.Path) -> None:
+    """The robust battery's total reward per scenario, one marker and 95 % CI bar per agent."""
+    scenarios = study["scenarios"]
+    names = list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
+    fig = Figure(figsize=(max(8.0, 1.4 * len(scenarios) + 3), 4.5), layout="tight")
+    axes = fig.subplots()
+    width = 0.8 / max(1, len(names))
+    for index, name in enumerate(names):
+        x, means, errors = [], [], [[], []]
+        for position, scenario in enumerate(scenarios.values()):
+            if name not in scenario["agents"]:
+                continue
+            entry = scenario["agents"][name]["robust"]["total_reward"]
+            mean, (low, high) = entry["mean"], entry["ci95"]
+            x.append(position - 0.4 + width * (index + 0.5))
+            means.append(mean)
+            errors[0].append(mean - low if math.isfinite(low) else 0.0)
+            errors[1].append(high - mean if math.isfinite(high) else 0.0)
+        axes.errorbar(x, means, yerr=errors, fmt="o", ms=4, capsize=3, label=name)
+    axes.set_xticks(range(len(scenarios)), [s["title"] for s in scenarios.values()], rotation=20)
+    axes.set_ylabel("total reward, robust battery (mean and 95 % CI)")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=7, ncol=2)
+    seeds = study["settings"]["seeds"]
+    fig.suptitle(f"Scenarios: {seeds} seeds per learned agent, classical designs on the nominal model")
     figures.save(fig, path)

@@ -12,7 +12,7 @@ from quadsim_jax.controllers.classical import (
     pid_gains,
 )
 from quadsim_jax.controllers.linear import LinearModel, linear_model
-from quadsim_jax.controllers.mpc import MPCState, condense, fista_box, mpc, nmpc
+from quadsim_jax.controllers.mpc import MPCState, NMPCState, condense, fista_box, mpc, nmpc
 
 CONTROLLERS = {
     "PID": pid,
@@ -28,6 +28,7 @@ __all__ = [
     "LQGState",
     "LinearModel",
     "MPCState",
+    "NMPCState",
     "PIDGains",
     "condense",
     "fista_box",

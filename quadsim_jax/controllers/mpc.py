@@ -41,6 +41,16 @@ class MPCState(NamedTuple):
     iterations: jax.Array
 
 
+class NMPCState(NamedTuple):
+    """`MPCState` with the model's memory of what the env does not show: the commands sent but not yet applied
+    and the torque the actuator lag has reached (N m)."""
+
+    plan: jax.Array  # (N, 3)
+    iterations: jax.Array  # ()
+    pending: jax.Array  # (action_delay, 3) commands in flight, oldest first
+    torque: jax.Array  # (3,) estimated torque at the last step's end
+
+
 class CondensedQP(NamedTuple):
     """`min 0.5 A'HA + (F e0)'A` over the stacked actions A, with the prediction `E = Phi e0 + Gamma A`."""
 
@@ -124,8 +134,10 @@ def nmpc(env: QuadSimEnv, horizon: int = NMPC_HORIZON, tol: float = TOL, max_ite
     """Nonlinear MPC by single shooting on the rigid-body model, gradients by `jax.grad`, FISTA on the box.
 
     The prediction integrates the nonlinear field with the env's own tableau and substeps (deterministic, noise
-    means zero), so on the nonlinear deterministic env it is exact. The step 1/L uses the linear model's
-    Lipschitz constant.
+    means zero), so on the nonlinear deterministic env it is exact. It models the env's structure too: its
+    actuator lag (the torque state estimated from the controller's own commands), its action delay (the
+    `action_delay` commands already sent run first, then the plan) and its motor saturation. The step 1/L uses
+    the linear model's Lipschitz constant.
     """
     _check_solver(tol, max_iter)
     model = linear_model(env)
@@ -138,30 +150,44 @@ def nmpc(env: QuadSimEnv, horizon: int = NMPC_HORIZON, tol: float = TOL, max_ite
     u_limit = jnp.asarray(model.u_limit, dtype)
     tableau = TABLEAUX[env.config.integrator]
     field = dynamics.attitude_field(True)
-    h = jnp.asarray(1.0 / env.config.sim_freq, dtype)
-    substeps = env.config.substeps
+    h = 1.0 / env.config.sim_freq
+    substeps, delay, saturated = env.config.substeps, env.config.action_delay, env.config.motor_saturation
+    tau = float(params.actuator_tau)
+    lag = -np.expm1(-h / tau) if tau > 0 else None  # the env's torque update per substep
     step = 1.0 / qp.lipschitz
 
-    def advance(z, action):
-        torque = action * u_limit
-        rhs = lambda c: field(c, torque, params)  # noqa: E731
-        z = jax.lax.fori_loop(0, substeps, lambda _, c: rk_step(tableau, rhs, c, h), z)
-        return z, dynamics.join(z)
+    def advance(carry, action):
+        z, torque = carry
+        command = action * u_limit
+        if saturated:
+            command = dynamics.saturate_at_motors(command, params)
 
-    def cost(actions, relative):
-        _, states = jax.lax.scan(advance, dynamics.split(relative), actions)
+        def substep(_, c):
+            z, u = c
+            u = command if lag is None else u + lag * (command - u)
+            return rk_step(tableau, lambda y: field(y, u, params), z, jnp.asarray(h, dtype)), u
+
+        z, torque = jax.lax.fori_loop(0, substeps, substep, (z, torque))
+        return (z, torque), dynamics.join(z)
+
+    def cost(actions, relative, pending, torque):
+        _, states = jax.lax.scan(advance, (dynamics.split(relative), torque), jnp.concatenate([pending, actions]))
+        states = states[delay:]  # those the plan acts on
         stage = jnp.sum(q_diag * states[:-1] ** 2) + jnp.sum(r_diag * actions**2)
         return 0.5 * (stage + states[-1] @ terminal @ states[-1])
 
     def init(key):
-        return MPCState(jnp.zeros((horizon, 3), dtype), jnp.zeros((), jnp.int32))
+        zeros = jnp.zeros((horizon, 3), dtype)
+        return NMPCState(zeros, jnp.zeros((), jnp.int32), jnp.zeros((delay, 3), dtype), jnp.zeros(3, dtype))
 
     def apply(state, obs):
         relative = -obs
-        grad = lambda a: jax.grad(cost)(a.reshape(horizon, 3), relative).reshape(-1)  # noqa: E731
-        plan, iterations = fista_box(grad, _shift(state.plan).reshape(-1), step, tol, max_iter)
+        grad = lambda a: jax.grad(cost)(a.reshape(horizon, 3), relative, state.pending, state.torque)  # noqa: E731
+        plan, iterations = fista_box(lambda a: grad(a).reshape(-1), _shift(state.plan).reshape(-1), step, tol, max_iter)
         plan = plan.reshape(horizon, 3)
-        return plan[0], MPCState(plan, iterations)
+        sent = jnp.concatenate([state.pending, plan[:1]])
+        (_, torque), _ = advance((dynamics.split(relative), state.torque), sent[0])
+        return plan[0], NMPCState(plan, iterations, sent[1:], torque)
 
     return Policy(init=init, apply=apply)
 

@@ -2,10 +2,13 @@
 
 import json
 
+import jax
 import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
+from quadsim_jax import make_paper_eval, rollout
+from quadsim_jax.controllers import lqr
 from tests import paper_reference as ref
 from train import study, study_report
 
@@ -63,6 +66,49 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert again["values"] == reward["values"]
 
 
+@pytest.mark.slow
+def test_tiny_two_scenario_study_trains_and_evaluates_each_on_its_own_env(tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = ["--algos", "ppo", "--seeds", "2", "--controllers", "LQR", "--episodes", "3", "--out", str(out)]
+    argv += ["--scenarios", "lag", "--train-args", TINY_PPO]
+    assert study.main("study", argv) == 0
+    result = json.loads((out / "study.json").read_text())
+    assert list(result["scenarios"]) == ["nominal", "lag"]  # the nominal study always runs, first
+    assert result["agents"] == result["scenarios"]["nominal"]["agents"]
+    lag = result["scenarios"]["lag"]
+    assert set(lag) == {"title", "description", "settings", "structured_controllers", "agents"}
+    assert lag["settings"] == {"actuator_tau": 0.03} and lag["structured_controllers"] == []
+    assert set(lag["agents"]) == {"ppo", "LQR"}
+    trained = json.loads((out / "scenarios" / "lag" / "ppo" / "config.json").read_text())
+    assert trained["env_params"] == {"actuator_tau": 0.03} and trained["env"]["nonlinear"]
+    assert json.loads((out / "ppo" / "config.json").read_text())["env_params"] == {}
+    # LQR designed on the nominal model, run on the lagged plant: the same episode by hand.
+    plant = make_paper_eval(nonlinear=True, actuator_tau=0.03)
+    by_hand = float(rollout(plant, lqr(make_paper_eval(nonlinear=True)), jax.random.PRNGKey(0))[0].reward.sum())
+    lqr_lag = lag["agents"]["LQR"]
+    assert lqr_lag["paper_test"]["total_reward"]["mean"] == pytest.approx(by_hand, rel=1e-5)
+    assert lqr_lag["variant"] == "lag" and lqr_lag["robust"]["episodes"] == 3
+    assert lqr_lag["robust"]["difference_to_lqr"]["mean"] == 0 and lqr_lag["robust"]["p_beats_lqr"] == 0.5
+    ppo = lag["agents"]["ppo"]["robust"]
+    assert len(lag["agents"]["ppo"]["paper_test"]["total_reward"]["values"]) == 2
+    assert (
+        ppo["difference_to_lqr"]["ci95"][0] <= ppo["difference_to_lqr"]["mean"] <= ppo["difference_to_lqr"]["ci95"][1]
+    )
+    assert ppo["total_reward"]["ci95"][1] <= 0.0
+    report = (out / "study.md").read_text()
+    assert "## Scenarios" in report and "### actuator lag (`lag`)" in report and "| actuator lag |" in report
+    assert (out / "scenarios.png").stat().st_size > 0
+    finished = (out / "scenarios" / "lag" / "ppo" / "metrics.json").stat().st_mtime
+    capsys.readouterr()
+    assert study.main("study", argv) == 0  # resumed: nothing retrains
+    assert (out / "scenarios" / "lag" / "ppo" / "metrics.json").stat().st_mtime == finished
+
+
+def test_a_scenario_study_adds_the_model_based_bound():
+    assert study.default_controllers(None) == "PID,LQR,LQG,MPC"
+    assert study.default_controllers("lag") == "PID,LQR,LQG,MPC,NMPC"
+
+
 @pytest.mark.parametrize(
     "argv, flag",
     [
@@ -78,6 +124,8 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
         (["--train-args", 'ppo=--num-envs "32'], "No closing quotation"),
         (["--train-args", "ppo=--overwrite"], "--overwrite"),
         (["--algos", "none", "--controllers", "none"], "nothing to study"),
+        (["--scenarios", "lag,bogus"], "--scenarios"),
+        (["--scenarios", "lag,lag"], "--scenarios"),
         (["--seeds", "100000000"], "needs at least"),  # refused before anything is allocated
     ],
 )
