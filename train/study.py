@@ -13,6 +13,11 @@ seeds for learned agents, over episodes for classical ones) and the probability 
 battery (with a bootstrap CI over the pairs). `study.md`: Table 3 with intervals beside the paper's own rows.
 `study.png`: the per-seed rewards and the step responses with their CI bands.
 
+`--scenarios` adds the same per scenario of `quadsim_jax.scenarios` (the nominal study always runs): every agent
+trains into `<out>/scenarios/<name>/` on the scenario's env and runs its step test and battery there, every classical
+controller designed on the nominal model (NMPC with the scenario's lag, delay and saturation in its model);
+`study.json["scenarios"]`, a table per scenario and a summary in `study.md`, and `scenarios.png`.
+
 Over the processes of a `jax.distributed` run (`--coordinator`, `--num-processes`, `--process-id`; see
 `train.distributed`) each process trains its share of every algorithm's seeds; process 0 gathers them,
 evaluates every agent and alone writes the study.
