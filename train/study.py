@@ -273,11 +273,9 @@ def agent_summary(
     """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
     paper = {m: _summary([p[episodes.headline][m] for p in runs["paper"]], m) for m in METRICS}
     by_variant = {v: {m: _summary([p[v][m] for p in runs["paper"]], m) for m in METRICS} for v in episodes.names}
-    per_seed = [np.concatenate([r[v] for v in episodes.names]) for r in runs["robust"]]
-    base = np.concatenate([baseline["robust"][0][v] for v in episodes.names])
+    per_seed = _robust(runs, episodes)
     over = [np.mean(s) for s in per_seed] if kind == "learned" else per_seed[0]  # the unit of the interval
-    gaps = [np.mean(s - base) for s in per_seed] if kind == "learned" else per_seed[0] - base
-    pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))
+    against = paired(kind, runs, baseline, episodes)
     return {
         "kind": kind,
         "variant": episodes.headline,
@@ -286,13 +284,32 @@ def agent_summary(
         "paper_test_by_variant": by_variant,
         "table3": {m: _summary([p[episodes.table3][table3_key(m)] for p in runs["paper"]], m) for m in METRICS},
         "robust": {
-            "episodes": int(base.size),
+            "episodes": int(per_seed[0].size),
             "total_reward": _interval(over, BOUNDS["total_reward"]),
-            "difference_to_lqr": _interval(gaps),
-            "p_beats_lqr": statistics.probability_of_improvement(*pairs),
-            "p_beats_lqr_ci95": list(statistics.paired_bootstrap_ci(*pairs)),
+            "difference_to_lqr": against["difference"],
+            "p_beats_lqr": against["p_beats"],
+            "p_beats_lqr_ci95": against["p_beats_ci95"],
         },
         "train_seconds": train_seconds,
+    }
+
+
+def _robust(runs: dict[str, Any], episodes: Battery) -> list[np.ndarray]:
+    """Per seed (one for a classical controller), the robust battery's total rewards over `episodes`' names."""
+    return [np.concatenate([r[v] for v in episodes.names]) for r in runs["robust"]]
+
+
+def paired(kind: str, runs: dict[str, Any], baseline: dict[str, Any], episodes: Battery) -> dict[str, Any]:
+    """An agent against a classical baseline on the paired battery: the difference of total reward (mean and t CI
+    over seeds of each seed's mean difference, or over episodes for a classical agent) and the probability of
+    beating it with its bootstrap CI over the pairs."""
+    per_seed, (base,) = _robust(runs, episodes), _robust(baseline, episodes)
+    gaps = [np.mean(s - base) for s in per_seed] if kind == "learned" else per_seed[0] - base
+    pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))
+    return {
+        "difference": _interval(gaps),
+        "p_beats": statistics.probability_of_improvement(*pairs),
+        "p_beats_ci95": list(statistics.paired_bootstrap_ci(*pairs)),
     }
 
 
@@ -361,6 +378,13 @@ def study_scenario(
         for algo, run in learned.items()
     }
     agents.update({n: agent_summary("classical", classical[n], baseline, None, episodes) for n in controllers})
+    if controllers:  # the question of a scenario: does a learned agent beat every classical controller?
+        best = max(controllers, key=lambda n: agents[n]["robust"]["total_reward"]["mean"])
+        for algo, run in learned.items():
+            agents[algo]["robust"]["versus_best_classical"] = {
+                "agent": best,
+                **paired("learned", run, classical[best], episodes),
+            }
     return agents, {**learned, **{n: classical[n] for n in controllers}}
 
 

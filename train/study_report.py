@@ -128,6 +128,14 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+WIN_PROBABILITY = 0.9  # with a paired difference whose CI excludes 0: a learned agent beats a controller
+
+
+def learned_wins(versus: dict[str, Any]) -> bool:
+    """Whether a learned agent beats a classical one: P(beats) >= 0.9 and the difference's CI above 0."""
+    return versus["p_beats"] >= WIN_PROBABILITY and versus["difference"]["ci95"][0] > 0
+
+
 def _scenario_sections(scenarios: dict[str, Any]) -> list[str]:
     """The summary table (scenarios by agents) and one table per scenario."""
     names = list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
@@ -150,6 +158,27 @@ def _scenario_sections(scenarios: dict[str, Any]) -> list[str]:
             robust = scenario["agents"].get(name, {}).get("robust")
             cells.append("" if robust is None else f"{robust['total_reward']['mean']:.4g}; {robust['p_beats_lqr']:.2f}")
         lines.append(f"| {scenario['title']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Against the best classical controller of each scenario (the highest robust reward), the best learned agent: "
+        f"it wins where P(beats) >= {WIN_PROBABILITY} and the CI of the paired difference excludes 0.",
+        "",
+        "| scenario | best classical | best learned | P(beats it) | difference | learned wins |",
+        "|---|---|---|---|---|---|",
+    ]
+    for scenario in scenarios.values():
+        learned = {n: a for n, a in scenario["agents"].items() if "versus_best_classical" in a["robust"]}
+        if not learned:
+            continue
+        name = max(learned, key=lambda n: learned[n]["robust"]["total_reward"]["mean"])
+        versus = learned[name]["robust"]["versus_best_classical"]
+        best = scenario["agents"][versus["agent"]]["robust"]["total_reward"]["mean"]
+        lines.append(
+            f"| {scenario['title']} | {versus['agent']} ({best:.4g}) | {name} "
+            f"({learned[name]['robust']['total_reward']['mean']:.4g}) | {versus['p_beats']:.3f} "
+            f"{_interval(versus['p_beats_ci95'])} | {_cell(versus['difference'])} | "
+            f"{'yes' if learned_wins(versus) else 'no'} |"
+        )
     for key, scenario in scenarios.items():
         structured = ", ".join(scenario["structured_controllers"]) or "none"
         first = next(iter(scenario["agents"].values()))

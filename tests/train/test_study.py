@@ -95,13 +95,24 @@ def test_tiny_two_scenario_study_trains_and_evaluates_each_on_its_own_env(tmp_pa
         ppo["difference_to_lqr"]["ci95"][0] <= ppo["difference_to_lqr"]["mean"] <= ppo["difference_to_lqr"]["ci95"][1]
     )
     assert ppo["total_reward"]["ci95"][1] <= 0.0
+    assert ppo["versus_best_classical"]["agent"] == "LQR"  # the only classical controller here
+    assert ppo["versus_best_classical"]["p_beats"] == ppo["p_beats_lqr"]
     report = (out / "study.md").read_text()
+    assert "learned wins" in report
     assert "## Scenarios" in report and "### actuator lag (`lag`)" in report and "| actuator lag |" in report
     assert (out / "scenarios.png").stat().st_size > 0
     finished = (out / "scenarios" / "lag" / "ppo" / "metrics.json").stat().st_mtime
     capsys.readouterr()
     assert study.main("study", argv) == 0  # resumed: nothing retrains
     assert (out / "scenarios" / "lag" / "ppo" / "metrics.json").stat().st_mtime == finished
+
+
+def test_a_learned_win_needs_the_probability_and_a_difference_above_zero():
+    def versus(p, low):
+        return {"p_beats": p, "difference": {"mean": low + 0.1, "ci95": [low, low + 0.2]}}
+
+    assert study_report.learned_wins(versus(0.95, 0.01))
+    assert not study_report.learned_wins(versus(0.85, 0.01)) and not study_report.learned_wins(versus(0.95, -0.01))
 
 
 def test_a_scenario_study_adds_the_model_based_bound():
