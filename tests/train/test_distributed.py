@@ -18,7 +18,7 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 PPO = "--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
 # One learned algorithm: SAC and APG share PPO's path (`quadsim_jax.agents.driver`, `train.trainers`).
 STUDY = ["study", "--algos", "ppo", "--seeds", "3", "--controllers", "LQR", "--episodes", "2", "--train-args"]
-STUDY += [f"ppo={PPO}"]
+STUDY += [f"ppo={PPO}", "--scenarios", "delay"]  # a scenario's trainings split over the processes too
 
 
 def _free_port() -> int:
@@ -56,7 +56,8 @@ def _files(folder: pathlib.Path) -> set[str]:
 
 @pytest.mark.slow
 def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
-    """A study of PPO, 3 seeds, over 2 processes (seeds 0 and 2 on process 0, seed 1 on process 1).
+    """A study of PPO, 3 seeds, nominal and one scenario, over 2 processes (seeds 0 and 2 on process 0, seed 1 on
+    process 1).
 
     Process 0 alone writes, and what it writes covers every seed once: the same files as a one-process run,
     every seed's checkpoints, a log row per seed and evaluation, study.json with three values per agent.
@@ -92,6 +93,9 @@ def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
     assert len(values) == 3 and len(set(values)) == 3
     np.testing.assert_allclose(values, reference["ppo"]["paper_test"]["total_reward"]["values"], rtol=0.1)
     assert result["LQR"]["robust"] == reference["LQR"]["robust"]
+    delay = json.loads((two / "study.json").read_text())["scenarios"]["delay"]["agents"]
+    assert json.loads((two / "scenarios" / "delay" / "ppo" / "metrics.json").read_text())["train_process"] == [0, 1, 0]
+    assert len(set(delay["ppo"]["paper_test"]["total_reward"]["values"])) == 3
 
 
 def test_the_flags_are_in_the_help_and_bad_ones_exit_2(capsys):
