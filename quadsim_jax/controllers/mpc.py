@@ -153,7 +153,7 @@ def nmpc(env: QuadSimEnv, horizon: int = NMPC_HORIZON, tol: float = TOL, max_ite
     h = 1.0 / env.config.sim_freq
     substeps, delay, saturated = env.config.substeps, env.config.action_delay, env.config.motor_saturation
     tau = float(params.actuator_tau)
-    lag = -np.expm1(-h / tau) if tau > 0 else None  # the env's torque update per substep
+    lag = float(-np.expm1(-h / tau)) if tau > 0 else None  # the env's torque update per substep (weakly typed)
     step = 1.0 / qp.lipschitz
 
     def advance(carry, action):
