@@ -342,7 +342,7 @@ def chosen_scenarios(text: str | None) -> tuple[scenarios.Scenario, ...]:
     if text is None:
         return (scenarios.get(scenarios.NOMINAL),)
     try:
-        chosen = scenarios.select("all" if text.strip() == "all" else split_list(text))
+        chosen = scenarios.select(split_list(text))
     except ValueError as error:
         raise UsageError(f"--scenarios: {error}") from None
     return (scenarios.get(scenarios.NOMINAL), *(s for s in chosen if s.name != scenarios.NOMINAL))

@@ -136,9 +136,14 @@ def learned_wins(versus: dict[str, Any]) -> bool:
     return versus["p_beats"] >= WIN_PROBABILITY and versus["difference"]["ci95"][0] > 0
 
 
+def _agent_names(scenarios: dict[str, Any]) -> list[str]:
+    """Every agent of any scenario, in first-seen order."""
+    return list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
+
+
 def _scenario_sections(scenarios: dict[str, Any]) -> list[str]:
     """The summary table (scenarios by agents) and one table per scenario."""
-    names = list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
+    names = _agent_names(scenarios)
     lines = [
         "",
         "## Scenarios: where LQR's assumptions break",
@@ -245,7 +250,7 @@ def write_figure(study: dict[str, Any], runs: dict[str, dict[str, Any]], path: p
 def write_scenarios_figure(study: dict[str, Any], path: pathlib.Path) -> None:
     """The robust battery's total reward per scenario, one marker and 95 % CI bar per agent."""
     scenarios = study["scenarios"]
-    names = list(dict.fromkeys(n for s in scenarios.values() for n in s["agents"]))
+    names = _agent_names(scenarios)
     fig = Figure(figsize=(max(8.0, 1.4 * len(scenarios) + 3), 4.5), layout="tight")
     axes = fig.subplots()
     width = 0.8 / max(1, len(names))

@@ -68,9 +68,10 @@ def test_scenario_settings_reach_the_training_and_evaluation_envs(name):
     }
     hand_paper = make_paper_eval(nonlinear=True, **hand)
     for env in (trained, *evaluated.values()):
-        for field in ("nonlinear", "stochastic", "action_delay", "motor_saturation"):
-            assert getattr(env.config, field) == getattr(expected.config, field), field
-        for field in ("inertia_randomization", "motor_randomization"):
+        for field in (
+            *("nonlinear", "stochastic", "action_delay", "motor_saturation"),
+            *("inertia_randomization", "motor_randomization"),
+        ):
             assert getattr(env.config, field) == getattr(expected.config, field), field
         for field in ("actuator_tau", "process_noise_var", "measurement_noise_var", "inertia", "w_max"):
             np.testing.assert_array_equal(getattr(env.params, field), getattr(expected.params, field), err_msg=field)
