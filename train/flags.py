@@ -58,14 +58,17 @@ CACHED_COMPILE_SECONDS = 0.1  # JAX caches programs that took this long to compi
 
 
 def use_compilation_cache(folder: str) -> None:
-    """Turns JAX's persistent compilation cache on in `folder` (nothing for '') for every program that took at least
-    `CACHED_COMPILE_SECONDS` to compile (`$JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS` wins)."""
-    if folder:
-        import jax
+    """Turns JAX's persistent compilation cache on in `folder` for every program that took at least
+    `CACHED_COMPILE_SECONDS` to compile (`$JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS` wins), in place of any folder
+    `$JAX_COMPILATION_CACHE_DIR` named; '' turns it off."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
 
-        jax.config.update("jax_compilation_cache_dir", folder)
-        if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHED_COMPILE_SECONDS)
+    compilation_cache.reset_cache()  # JAX opens its cache once: one it opened already gives way to this folder
+    jax.config.update("jax_compilation_cache_dir", folder or None)
+    jax.config.update("jax_enable_compilation_cache", bool(folder))
+    if folder and "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHED_COMPILE_SECONDS)
 
 
 def build_parser(algo: str) -> argparse.ArgumentParser:

@@ -27,10 +27,16 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _run(argv: list[str], out: pathlib.Path, cache: pathlib.Path, processes: int) -> list[str]:
-    """`python -m train ARGV --out OUT` as `processes` processes of one run; their console outputs."""
+def _environment() -> dict[str, str]:
+    """This environment without XLA or JAX settings, but for the CPU and the test run's compilation cache."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_FLAGS", "JAX_"))}
-    env.update(JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache))  # the study's trainers' cache too
+    cache = {k: v for k, v in os.environ.items() if k.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE"))}
+    return {**env, **cache, "JAX_PLATFORMS": "cpu"}
+
+
+def _run(argv: list[str], out: pathlib.Path, processes: int) -> list[str]:
+    """`python -m train ARGV --out OUT` as `processes` processes of one run; their console outputs."""
+    env = _environment()
     command = [sys.executable, "-m", "train", *argv, "--out", str(out)]
     if processes > 1:
         command += ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", str(processes)]
@@ -70,11 +76,10 @@ def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
     tiny updates moved the paper-test rewards by 0.06-2.4 % here; 10 % allows for that while the seeds
     themselves differ by factors (-0.97, -20, -5.5).
     """
-    cache = tmp_path / "cache"
     two, one = tmp_path / "two", tmp_path / "one"
-    outputs = _run(STUDY, two, cache, processes=2)
+    outputs = _run(STUDY, two, processes=2)
     assert "process 1 of 2: seeds 1" in outputs[1] and "process 0 evaluates" in outputs[1]
-    _run(STUDY, one, cache, processes=1)
+    _run(STUDY, one, processes=1)
     assert _files(two) == _files(one)
     metrics = json.loads((two / "ppo" / "metrics.json").read_text())
     for kind in ("checkpoints", "best_checkpoints"):
@@ -110,8 +115,7 @@ def test_the_flags_are_in_the_help_and_bad_ones_exit_2(capsys):
 
 
 def _start(argv: list[str], index: int, log: pathlib.Path) -> subprocess.Popen:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_FLAGS", "JAX_"))}
-    env["JAX_PLATFORMS"] = "cpu"
+    env = _environment()
     with open(log, "w") as f:
         return subprocess.Popen(
             [sys.executable, "-m", "train", *argv, "--process-id", str(index)],
@@ -134,7 +138,7 @@ def test_a_missing_process_is_named_in_one_line_within_the_startup_timeout(tmp_p
 def test_a_dead_peer_is_reported_in_one_line_and_a_rerun_resumes_every_seed(tmp_path):
     out = tmp_path / "run"
     argv = ["ppo", *PPO.replace("--num-evals 2", "--num-evals 4").split(), "--seeds", "2", "--out", str(out)]
-    argv += ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--compilation-cache", ""]
+    argv += ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
     logs = [tmp_path / f"process{i}.log" for i in range(2)]
     processes = [_start(argv, i, log) for i, log in enumerate(logs)]
     peer = out / "snapshots" / "seeds-1-1.npz"  # process 1's seed, after its first epoch

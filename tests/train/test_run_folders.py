@@ -81,7 +81,7 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
 @pytest.mark.slow
 def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_never_killed(tmp_path, capsys):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    argv = ["apg", *APG, "--num-evals", "5", "--compilation-cache", ""]
+    argv = ["apg", *APG, "--num-evals", "5"]
     assert _train([*argv, "--out", str(whole)]).returncode == 0
     start = str(whole / "checkpoint" / "seed0" / "final")
     for algo, flags_, says in (
@@ -92,8 +92,8 @@ def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_neve
         assert says in capsys.readouterr().err
         assert not (tmp_path / algo / "config.json").exists()
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "train", *argv, "--out", str(killed)],
+    process = subprocess.Popen(  # compiling afresh: slow enough to be killed between its first snapshot and its end
+        [sys.executable, "-m", "train", *argv, "--out", str(killed), "--compilation-cache", ""],
         cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     deadline = time.monotonic() + 300
@@ -104,7 +104,7 @@ def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_neve
     assert not (killed / "metrics.json").exists(), "killed before it finished"
     snapshot_file = next((killed / "snapshots").glob("*.npz"))
     assert trainers.main("apg", ["--out", str(killed)]) == 2  # refused: an unfinished run, not silently redone
-    resumed = _train([argv[0], "--resume", str(killed), "--compilation-cache", ""])
+    resumed = _train([argv[0], "--resume", str(killed)])
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resumed from the snapshot at" in resumed.stdout
     assert not snapshot_file.exists()

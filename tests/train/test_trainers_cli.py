@@ -240,6 +240,21 @@ def test_two_forced_host_devices(tmp_path):
     _check_run_folder(out, "ppo", BUDGETS["ppo"])
 
 
+def test_the_compilation_cache_flag_wins_over_the_environment_and_an_empty_one_turns_it_off(tmp_path):
+    """JAX opens the cache `$JAX_COMPILATION_CACHE_DIR` names at its first compilation; the folder the flag names
+    (or none, for '') takes over from then on. Cache files are named after the jitted function."""
+    named, given = tmp_path / "named", tmp_path / "given"
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(named), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    for folder in ("", str(given)):
+        script = "import jax, jax.numpy as jnp\nfrom train import flags\nx = jnp.ones((64, 64))\n"
+        script += "def before(x):\n    return jnp.sin(x) @ x.T\ndef after(x):\n    return jnp.cos(x) @ x\n"
+        script += f"jax.jit(before)(x).block_until_ready()\nflags.use_compilation_cache({folder!r})\n"
+        script += "jax.jit(after)(x).block_until_ready()\n"
+        subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env, check=True, timeout=300)
+        assert {"jit_before", "jit_after"} & {p.name.split("-")[0] for p in named.iterdir()} == {"jit_before"}
+    assert {"jit_before", "jit_after"} & {p.name.split("-")[0] for p in given.iterdir()} == {"jit_after"}
+
+
 @pytest.mark.slow
 def test_a_run_whose_params_turn_non_finite_stops_with_an_error_and_reports_no_results(tmp_path, capsys):
     out = tmp_path / "nan"
