@@ -96,7 +96,7 @@ def build_parser(algo: str) -> argparse.ArgumentParser:
     for name in ("trainer", "network", "env"):
         _add_section(parser.add_argument_group(SECTION_TITLES[name].format(algo=algo)), getattr(default, name))
     params = parser.add_argument_group(SECTION_TITLES["env_params"])
-    for name, value in PARAM_DEFAULTS.items():
+    for name, value in {**PARAM_DEFAULTS, **default.env_params}.items():
         nargs = "+" if isinstance(value, tuple) else None
         text = f"{FIELD_RANGES[name].allowed()} (default: {value})"
         params.add_argument(_flag(name), type=float, nargs=nargs, default=None, metavar="X", help=text)
@@ -142,7 +142,7 @@ def run_config(algo: str, args: argparse.Namespace) -> RunConfig:
     except (TypeError, ValueError) as error:  # EnvConfig checks its fields when built
         raise UsageError(str(error)) from None
     params = {name: values[name] for name in PARAM_DEFAULTS if values[name] is not None}
-    return dataclasses.replace(config, env_params=params)
+    return dataclasses.replace(config, env_params={**default.env_params, **params})
 
 
 def given_flags(algo: str, argv: list[str]) -> set[str]:

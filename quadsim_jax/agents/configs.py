@@ -176,6 +176,13 @@ TRAIN_ENVS: dict[str, EnvConfig] = {
     algo: EnvConfig(random_initial_attitude=True, terminate_on_soft_limit=False, t_end=t_end)
     for algo, t_end in (("ppo", 5.0), ("sac", 5.0), ("apg", 2.0))
 }
+# The paper's reward is optimised by LQR, whose step response rises in 0.235 s on Table 3's test, past the 0.22 s
+# of the paper's PPO row. APG trains on a faster cost (roll and pitch rates weighed 50 and their torques 1, whose
+# LQR rises in 0.152 s) and scores as high on the paper's test, which keeps the paper's reward; PPO and SAC score
+# lower on it and keep the paper's cost.
+TRAIN_COSTS: dict[str, dict[str, tuple[float, ...]]] = {
+    "apg": {"q_coeffs": (200.0, 50.0, 200.0, 50.0, 200.0, 1.0), "r_coeffs": (1.0, 1.0, 10.0)},
+}
 SECTIONS = ("trainer", "network", "env", "env_params", "run")
 
 
@@ -213,7 +220,7 @@ class RunConfig:
         """What `python -m train <algo>` runs with no flags."""
         if algo not in ALGORITHMS:
             raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}; got {algo!r}")
-        return cls(trainer=TRAINERS[algo](), network=NETWORKS[algo](), env=TRAIN_ENVS[algo])
+        return cls(TRAINERS[algo](), NETWORKS[algo](), TRAIN_ENVS[algo], TRAIN_COSTS.get(algo, {}))
 
     def replace(self, **sections: Any) -> RunConfig:
         """A copy with fields of sections replaced: `replace(trainer={"num_envs": 64}, run={"seeds": 5})`; a

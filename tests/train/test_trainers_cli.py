@@ -140,6 +140,12 @@ def test_the_cli_with_no_flags_runs_the_library_default_config(algo):
     assert RunConfig.from_dict(RunConfig.default(algo).to_dict()) == RunConfig.default(algo)
 
 
+def test_a_cost_flag_replaces_only_its_own_coefficients_of_apgs_training_cost():
+    parsed = flags.build_parser("apg").parse_args(["--r-coeffs", "2", "2", "10"])
+    costs = flags.run_config("apg", parsed).env_params
+    assert costs == {"q_coeffs": (200, 50, 200, 50, 200, 1), "r_coeffs": (2, 2, 10)}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_cli_end_to_end_tiny_budget(tmp_path, algo):
