@@ -37,7 +37,8 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert lqr["table3_variant"] == "linear-deterministic"
     assert lqr["table3"]["rise_time"]["mean"] == pytest.approx(rise, abs=2e-3)
     assert lqr["table3"]["overshoot"]["mean"] == pytest.approx(overshoot, abs=0.05)
-    assert "Table 3 as the paper measures it" in (out / "study.md").read_text()
+    report = (out / "study.md").read_text()
+    assert "Table 3 as the paper measures it" in report and " / 2 seeds" in report  # the goal row, per seed
     trained = (out / "ppo" / "metrics.json").stat().st_mtime
     assert "paper_test" not in json.loads((out / "ppo" / "metrics.json").read_text())  # evaluated once, by the study
     assert (out / "ppo" / "training_curve.png").is_file() and not (out / "ppo" / "figure2.png").exists()
@@ -176,8 +177,11 @@ def _lqr_phi_step_response(dt: float = 0.02, steps: int = 250) -> tuple[float, f
     return crossing[1] - crossing[0], 100.0 * max(s.max() - 1.0, 0.0)
 
 
-def test_beating_the_paper_ppo_row_needs_every_metric_and_the_reward():
-    row = {"rise_time": 0.2, "settling_time": 0.5, "overshoot": 0.1, "steady_state_error": 0.01, "total_reward": -1.0}
-    seeds = [dict(row), {**row, "overshoot": 0.35}, {**row, "total_reward": -1.5}, {**row, "rise_time": 0.22}]
+def test_table_3s_goal_takes_rise_settling_and_error_per_seed_and_the_overshoot_on_average():
+    row = {"rise_time": 0.2, "settling_time": 0.5, "overshoot": 4.0, "steady_state_error": 0.01, "total_reward": -9.0}
+    seeds = [dict(row), {**row, "overshoot": 9.0}, {**row, "rise_time": 0.23}, {**row, "steady_state_error": 0.06}]
+    seeds += [{**row, "settling_time": float("nan")}]  # never settled
     table3 = {m: {"values": [seed[m] for seed in seeds]} for m in row}
-    assert study_report.beats_paper_ppo(table3) == [True, False, False, False]
+    assert study_report.meets_table3_goal(table3) == ([True, True, False, False, False], pytest.approx(5.0))
+    table3["overshoot"]["values"][0] = 4.5  # the mean goes past 5 %
+    assert study_report.meets_table3_goal(table3)[1] == pytest.approx(5.1)
