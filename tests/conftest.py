@@ -16,6 +16,7 @@ import quadsim_jax  # noqa: F401
 from train import flags
 
 CACHE = "quadsim_jax_compilation_cache"  # the key of the folder in a pytest-xdist worker's input
+_FOLDER = pytest.StashKey[str]()
 
 
 def pytest_configure(config):
@@ -35,6 +36,3 @@ def pytest_configure_node(node):
 def pytest_unconfigure(config):
     if not hasattr(config, "workerinput"):
         shutil.rmtree(config.stash[_FOLDER], ignore_errors=True)
-
-
-_FOLDER = pytest.StashKey[str]()

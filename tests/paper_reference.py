@@ -2,6 +2,7 @@
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.linalg import solve_discrete_are
 
 INERTIA = np.array([0.0213, 0.02217, 0.0282])
 MASS, GRAVITY, ARM, B, K, W_MAX = 1.587, 9.81, 0.243, 3.7102e-5, 7.6933e-7, 494.27
@@ -12,6 +13,7 @@ Q_C = np.array([200.0, 1, 200, 1, 200, 1])
 R_C = np.array([10.0, 10, 10])
 Q = np.diag(Q_C / SOFT**2)
 R = np.diag(R_C / U_MAX**2)
+DT = 0.02
 
 
 def wrap(e):
@@ -62,3 +64,35 @@ class PaperQuadSim:
         e = wrap(self.reference - self.x)
         cost = (e @ Q @ e + u @ R @ u) / (Q_C.sum() + R_C.sum())
         return self.observe(v), -cost
+
+
+def lqr_paper_step(q_c=Q_C, r_c=R_C, steps: int = 250) -> tuple[np.ndarray, float]:
+    """The clipped discrete LQR of the cost `(q_c, r_c)` on the paper's linear test (from phi = pi/4 to the
+    reference (1, 0, 1, 0, 1, 0)), over the exact ZOH of three double integrators in action units: phi after each
+    step (the initial value first) and the total reward on the paper's cost."""
+    ad, bd = np.eye(6), np.zeros((6, 3))
+    for axis, b in enumerate(U_MAX / INERTIA):  # rad/s^2 per unit action
+        ad[2 * axis, 2 * axis + 1] = DT
+        bd[2 * axis : 2 * axis + 2, axis] = 0.5 * b * DT**2, b * DT
+    p = solve_discrete_are(ad, bd, np.diag(np.asarray(q_c) / SOFT**2), np.diag(r_c))
+    gain = np.linalg.solve(np.diag(r_c) + bd.T @ p @ bd, bd.T @ p @ ad)
+    x, reference, phi, total = np.array([np.pi / 4, 0, 0, 0, 0, 0]), np.array([1.0, 0, 1, 0, 1, 0]), [np.pi / 4], 0.0
+    for _ in range(steps):
+        action = np.clip(gain @ (reference - x), -1.0, 1.0)
+        x = ad @ x + bd @ action
+        e = reference - x
+        total -= (e @ (Q_C / SOFT**2 * e) + action @ (R_C * action)) / (Q_C.sum() + R_C.sum())
+        phi.append(x[0])
+    return np.array(phi), total
+
+
+def rise_time(phi: np.ndarray, start: float = np.pi / 4, target: float = 1.0) -> float:
+    """10 % to 90 % of the step from `start`, each first crossing interpolated between its two samples."""
+    s = (phi - start) / (target - start)
+
+    def crossing(level, after=0):
+        i = after + int(np.argmax(s[after:] >= level))
+        return (i - 1 + (level - s[i - 1]) / (s[i] - s[i - 1])) * DT, i
+
+    t10, after = crossing(0.1)
+    return crossing(0.9, after)[0] - t10

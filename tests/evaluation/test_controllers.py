@@ -13,6 +13,7 @@ from quadsim_jax import make, make_paper_eval, rollout
 from quadsim_jax.agents.configs import TRAIN_COSTS
 from quadsim_jax.controllers.mpc import MAX_ITER
 from quadsim_jax.evaluation.metrics import episode_metrics
+from tests import paper_reference as ref
 
 # The model and cost from the spec's numbers (paper Tables 1 and 2), independent of the package.
 INERTIA = np.array([0.0213, 0.02217, 0.0282])
@@ -88,37 +89,12 @@ def test_lqr_paper_test_matches_numpy_clipped_closed_loop(linear_env):
     assert float(trajectory.total_reward) == pytest.approx(total, rel=1e-3)
 
 
-def _rise_time(phi: np.ndarray, start: float, target: float) -> float:
-    """10 % to 90 % of the step from `start`, the crossings interpolated between samples."""
-    s = (phi - start) / (target - start)
-
-    def crossing(level, after=0):
-        i = after + int(np.argmax(s[after:] >= level))
-        return (i - 1 + (level - s[i - 1]) / (s[i] - s[i - 1])) * DT, i
-
-    t10, after = crossing(0.1)
-    return crossing(0.9, after)[0] - t10
-
-
 @pytest.mark.parametrize("costs, rise", [({}, 0.2353), (TRAIN_COSTS["apg"], 0.1516)])
 def test_the_lqr_of_apgs_training_cost_rises_within_table_3s_0_22_s_where_the_papers_does_not(costs, rise):
     """Table 3's test (linear, phi from pi/4 to 1) of the clipped LQR of a cost, in numpy on the spec's model, and
     its paper reward: APG's training cost rises in 0.152 s and still scores -0.972 on the paper's reward."""
-    q_c = np.array(costs.get("q_coeffs", (200, 1, 200, 1, 200, 1)), float)
-    r_c = np.array(costs.get("r_coeffs", (10, 10, 10)), float)
-    _, _, ad, bd = _spec_model()
-    soft = np.array([np.pi, 35, np.pi, 35, np.pi, 35])
-    p = scipy.linalg.solve_discrete_are(ad, bd, np.diag(q_c / soft**2), np.diag(r_c))
-    k = np.linalg.solve(np.diag(r_c) + bd.T @ p @ bd, bd.T @ p @ ad)
-    x, reference, phi, total = np.array([np.pi / 4, 0, 0, 0, 0, 0]), np.array([1.0, 0, 1, 0, 1, 0]), [np.pi / 4], 0.0
-    for _ in range(250):
-        action = np.clip(k @ (reference - x), -1, 1)
-        x = ad @ x + bd @ action
-        e = reference - x
-        total -= (e @ (Q_DIAG * e) + action @ (R_DIAG * action)) / NORMALISER
-        phi.append(x[0])
-    phi = np.array(phi)
-    assert _rise_time(phi, np.pi / 4, 1.0) == pytest.approx(rise, abs=1e-4)
+    phi, total = ref.lqr_paper_step(costs.get("q_coeffs", ref.Q_C), costs.get("r_coeffs", ref.R_C))
+    assert ref.rise_time(phi) == pytest.approx(rise, abs=1e-4)
     assert (rise <= 0.22) == bool(costs) and 100 * (phi.max() - 1) / (1 - np.pi / 4) <= 5.0 and total >= -0.975
     env = make_paper_eval()  # the package's LQR of that cost on the paper's test: the same rise and reward
     trajectory, _ = rollout(env, ctl.lqr(make_paper_eval(**costs)), jax.random.PRNGKey(0))

@@ -5,7 +5,6 @@ import json
 import jax
 import numpy as np
 import pytest
-from scipy.linalg import solve_discrete_are
 
 from quadsim_jax import make_paper_eval, rollout
 from quadsim_jax.controllers import lqr
@@ -33,7 +32,8 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert ppo["train_seconds"] > 0 and lqr["train_seconds"] is None
     assert lqr["paper_test"]["total_reward"]["mean"] == pytest.approx(-0.928, abs=0.01)  # LQR on the paper's test
     assert (out / "study.png").stat().st_size > 0 and "paper PPO" in (out / "study.md").read_text()
-    rise, overshoot = _lqr_phi_step_response()
+    phi, _ = ref.lqr_paper_step()
+    rise, overshoot = ref.rise_time(phi), 100.0 * max((phi.max() - 1.0) / (1.0 - np.pi / 4), 0.0)
     assert lqr["table3_variant"] == "linear-deterministic"
     assert lqr["table3"]["rise_time"]["mean"] == pytest.approx(rise, abs=2e-3)
     assert lqr["table3"]["overshoot"]["mean"] == pytest.approx(overshoot, abs=0.05)
@@ -156,25 +156,6 @@ def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one(tmp_path
     assert study.chosen_checkpoints(metrics, "final", run) == ("final", [str(run / "f0"), str(run / "f1")])
     none_kept = {"checkpoints": ["f0", "/elsewhere/f1"], "best_checkpoints": []}  # evaluations all failed
     assert study.chosen_checkpoints(none_kept, "best", run) == ("final", [str(run / "f0"), "/elsewhere/f1"])
-
-
-def _lqr_phi_step_response(dt: float = 0.02, steps: int = 250) -> tuple[float, float]:
-    """Rise time (s) and overshoot (%) of phi under discrete LQR on the paper's linear test, in numpy: the roll
-    axis' exact ZOH double integrator from pi/4 to 1 rad, the gain from scipy's DARE on the env's Q and R."""
-    b = ref.U_MAX[0] / ref.INERTIA[0]  # rad/s^2 per unit action
-    ad, bd = np.array([[1.0, dt], [0.0, 1.0]]), np.array([[0.5 * b * dt**2], [b * dt]])
-    q, r = np.diag(ref.Q_C[:2] / ref.SOFT[:2] ** 2), np.array([[ref.R_C[0]]])
-    p = solve_discrete_are(ad, bd, q, r)
-    gain = np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)[0]
-    x, phi = np.array([np.pi / 4, 0.0]), [np.pi / 4]
-    for _ in range(steps):
-        action = np.clip(gain @ (np.array([1.0, 0.0]) - x), -1.0, 1.0)
-        x = ad @ x + bd[:, 0] * action
-        phi.append(x[0])
-    t, s = np.arange(steps + 1) * dt, (np.array(phi) - np.pi / 4) / (1.0 - np.pi / 4)
-    first = {level: np.argmax(s >= level) + 1 for level in (0.1, 0.9)}  # samples up to the first crossing
-    crossing = [np.interp(level, s[:end], t[:end]) for level, end in first.items()]
-    return crossing[1] - crossing[0], 100.0 * max(s.max() - 1.0, 0.0)
 
 
 def test_table_3s_goal_takes_rise_settling_and_error_per_seed_and_the_overshoot_on_average():
