@@ -46,3 +46,12 @@ def test_every_other_python_snippet_runs_as_written():
             namespace["venv"].close()
             ran_workers = True
     assert ran_workers
+
+
+def test_ci_runs_the_readme_test_command_and_the_slow_tests_it_leaves_out():
+    quickstart = re.search(r"## Quickstart\n.*?```bash\n(.*?)```", README.read_text(), flags=re.S).group(1)
+    command = next(line for line in quickstart.splitlines() if "pytest" in line).split("#")[0].strip()
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert command.split("&& ", 1)[1] in ci  # lint, format and tests, as the README gives them
+    pytest_line = command.rsplit("&& ", 1)[1]
+    assert f"{pytest_line} -m slow" in ci  # the tests that `addopts` leaves out by default

@@ -15,7 +15,9 @@ from quadsim_jax.config import EnvConfig
 
 @pytest.mark.slow
 def test_quick_run_writes_results_and_plot(tmp_path):
-    subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(tmp_path)], check=True, timeout=900)
+    # Training is left out: `training.measure` runs in the versions benchmark's test below.
+    cmd = [sys.executable, "-m", "benchmarks", "--quick", "--out", str(tmp_path), "--skip", "training"]
+    subprocess.run(cmd, check=True, timeout=900)
     results = json.loads((tmp_path / "results.json").read_text())
     assert (tmp_path / "throughput.png").stat().st_size > 0
     rows = results["throughput"]["rows"]
@@ -46,8 +48,7 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     adapters = results["adapters"]
     assert adapters["vector_small"]["num_envs"] == 8 and adapters["vector_small"]["env_steps_per_s"] > 0
     assert adapters["render"]["frames"] == 251 and adapters["render"]["seconds"] > 0
-    (ppo,) = results["training"]["rows"]
-    assert ppo["algo"] == "ppo" and ppo["num_timesteps"] == 4096 and ppo["train_wall_s"] > 0
+    assert "training" not in results
 
 
 def test_state_bytes_per_env_match_the_fields():

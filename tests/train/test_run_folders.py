@@ -21,10 +21,12 @@ APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 *
 APG += ["--hidden-layer-sizes", "8", "8", "--eval-episodes", "0", "--num-eval-envs", "16"]
 
 
-def _train(argv: list[str], **kwargs) -> subprocess.CompletedProcess:
+def _train(argv: list[str]) -> subprocess.CompletedProcess:
+    """`python -m train ARGV` in a process of its own: with `python -m train`'s host devices, which a snapshot
+    records (this test process has one)."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     return subprocess.run(
-        [sys.executable, "-m", "train", *argv], cwd=REPO, env=env, capture_output=True, text=True, timeout=600, **kwargs
+        [sys.executable, "-m", "train", *argv], cwd=REPO, env=env, capture_output=True, text=True, timeout=600
     )
 
 
@@ -58,7 +60,7 @@ def test_a_rerun_into_a_run_folder_is_refused_unless_asked_to_overwrite(tmp_path
     assert f"--out {afile / 'run'} cannot be created: Not a directory" in capsys.readouterr().err
 
 
-def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
+def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path, capsys):
     out = tmp_path / "run"
     holder = subprocess.Popen(
         [sys.executable, "-c", f"from train import cli; cli.lock_folder(__import__('pathlib').Path({str(out)!r})); "
@@ -67,15 +69,14 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path):
     )  # fmt: skip
     try:
         assert holder.stdout.readline().strip() == "locked"
-        result = _train(["apg", *APG, "--out", str(out)])
-        assert result.returncode == 2, result.stderr[-2000:]
-        assert result.stderr.strip().splitlines()[-1].endswith(f"is being written by process {holder.pid}; wait for "
-                                                               "it or give another --out")  # fmt: skip
+        assert trainers.main("apg", [*APG, "--out", str(out)]) == 2
+        last = capsys.readouterr().err.strip().splitlines()[-1]
+        assert last.endswith(f"is being written by process {holder.pid}; wait for it or give another --out"), last
         assert not (out / "config.json").exists()
     finally:
         holder.kill()
         holder.wait()
-    assert _train(["apg", *APG, "--num-timesteps", "512", "--out", str(out)]).returncode == 0  # the kernel freed it
+    assert trainers.main("apg", [*APG, "--num-timesteps", "512", "--out", str(out)]) == 0  # the kernel freed it
 
 
 @pytest.mark.slow
@@ -110,13 +111,13 @@ def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_neve
     assert not snapshot_file.exists()
     for a, b in zip(jax.tree.leaves(_final_params(whole)), jax.tree.leaves(_final_params(killed)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    changed = _train([argv[0], "--resume", str(killed), "--learning-rate", "0.5"])
-    assert changed.returncode == 2 and "is a finished run" in changed.stderr
+    assert trainers.main("apg", ["--resume", str(killed), "--learning-rate", "0.5"]) == 2
+    assert "is a finished run" in capsys.readouterr().err
     moved = tmp_path / "moved"
     shutil.move(killed, moved)  # paths inside a run folder are relative: a moved folder still loads
     for a, b in zip(jax.tree.leaves(_final_params(whole)), jax.tree.leaves(_final_params(moved)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert _train([argv[0], *APG, "--out", str(moved), "--overwrite", "--num-timesteps", "512"]).returncode == 0
+    assert trainers.main("apg", [*APG, "--out", str(moved), "--overwrite", "--num-timesteps", "512"]) == 0
     assert json.loads((moved / "config.json").read_text())["trainer"]["num_timesteps"] == 512
     assert len(list((moved / "checkpoint" / "seed0" / "final").iterdir())) == 1  # the old run's step is gone
 
