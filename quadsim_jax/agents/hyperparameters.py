@@ -157,7 +157,7 @@ class PPOConfig(TrainerConfig):
     num_minibatches: int = setting(16, "minibatches per update epoch")
     num_updates_per_batch: int = setting(8, "epochs of SGD over each batch of rollouts")
     entropy_cost: float = setting(5e-3, "entropy bonus weight")
-    clipping_epsilon: float = setting(0.3, "PPO ratio clipping")
+    clipping_epsilon: float = setting(0.2, "PPO ratio clipping")
     gae_lambda: float = setting(0.95, "GAE lambda")
     max_grad_norm: float = setting(1.0, "global gradient-norm clip (0: off)")
     learning_rate_schedule: str = setting(
