@@ -96,3 +96,8 @@ def rise_time(phi: np.ndarray, start: float = np.pi / 4, target: float = 1.0) ->
 
     t10, after = crossing(0.1)
     return crossing(0.9, after)[0] - t10
+
+
+def overshoot(phi: np.ndarray, start: float = np.pi / 4, target: float = 1.0) -> float:
+    """The peak past `target` in percent of the step from `start` (0 if it never passes it)."""
+    return 100.0 * max((phi.max() - target) / (target - start), 0.0)

@@ -78,14 +78,7 @@ def test_lqr_total_reward_matches_dare_value_on_unsaturated_step():
 
 def test_lqr_paper_test_matches_numpy_clipped_closed_loop(linear_env):
     trajectory, _ = rollout(linear_env, ctl.lqr(linear_env), jax.random.PRNGKey(0))
-    _, _, ad, bd = _spec_model()
-    k = _dlqr_gain()
-    e = np.array([1.0 - np.pi / 4, 0, 1, 0, 1, 0])
-    total = 0.0
-    for _ in range(250):
-        action = np.clip(k @ e, -1, 1)
-        e = ad @ e - bd @ action
-        total -= (e @ (Q_DIAG * e) + action @ (R_DIAG * action)) / NORMALISER
+    _, total = ref.lqr_paper_step()
     assert float(trajectory.total_reward) == pytest.approx(total, rel=1e-3)
 
 
@@ -95,7 +88,7 @@ def test_the_lqr_of_apgs_training_cost_rises_within_table_3s_0_22_s_where_the_pa
     its paper reward: APG's training cost rises in 0.152 s and still scores -0.972 on the paper's reward."""
     phi, total = ref.lqr_paper_step(costs.get("q_coeffs", ref.Q_C), costs.get("r_coeffs", ref.R_C))
     assert ref.rise_time(phi) == pytest.approx(rise, abs=1e-4)
-    assert (rise <= 0.22) == bool(costs) and 100 * (phi.max() - 1) / (1 - np.pi / 4) <= 5.0 and total >= -0.975
+    assert (rise <= 0.22) == bool(costs) and ref.overshoot(phi) <= 5.0 and total >= -0.975
     env = make_paper_eval()  # the package's LQR of that cost on the paper's test: the same rise and reward
     trajectory, _ = rollout(env, ctl.lqr(make_paper_eval(**costs)), jax.random.PRNGKey(0))
     assert float(episode_metrics(trajectory)["rise_time_phi"]) == pytest.approx(rise, abs=1e-3)

@@ -33,7 +33,7 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     assert lqr["paper_test"]["total_reward"]["mean"] == pytest.approx(-0.928, abs=0.01)  # LQR on the paper's test
     assert (out / "study.png").stat().st_size > 0 and "paper PPO" in (out / "study.md").read_text()
     phi, _ = ref.lqr_paper_step()
-    rise, overshoot = ref.rise_time(phi), 100.0 * max((phi.max() - 1.0) / (1.0 - np.pi / 4), 0.0)
+    rise, overshoot = ref.rise_time(phi), ref.overshoot(phi)
     assert lqr["table3_variant"] == "linear-deterministic"
     assert lqr["table3"]["rise_time"]["mean"] == pytest.approx(rise, abs=2e-3)
     assert lqr["table3"]["overshoot"]["mean"] == pytest.approx(overshoot, abs=0.05)
