@@ -317,7 +317,7 @@ def _check_weakest_motors(params: EnvParams, r: float) -> None:
         _torque_limits_ok(weakest),
         "motor_randomization",
         f"small enough that the torque limits input_cap * U_max stay in [{TORQUE_LIMIT_RANGE[0]:g}, "
-        f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {np.asarray(weakest.u_limit)}",
+        f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {np.asarray(_derived(weakest)['u_limit'])}",
         r,
     )
 
@@ -365,8 +365,9 @@ def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
 
 def _require_above_hover(params: EnvParams, field: str, value: Any, subject: str = "", scale: str = "", note: str = ""):
     """Raises ValueError naming `field` unless `params.w_max` exceeds the hover speed."""
-    hover = f"the hover speed sqrt(m g / 4 b{' ' + scale if scale else ''}) = {float(params.w_hover):.6g} rad/s"
-    require(bool(params.w_max > params.w_hover), field, f"{subject}above {hover}{note}", value)
+    w_hover = float(_derived(params)["w_hover"])
+    hover = f"the hover speed sqrt(m g / 4 b{' ' + scale if scale else ''}) = {w_hover:.6g} rad/s"
+    require(bool(params.w_max > w_hover), field, f"{subject}above {hover}{note}", value)
 
 
 def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
@@ -377,8 +378,8 @@ def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
         _torque_limits_ok(params),
         "input_cap",
         f"such that the torque limits input_cap * U_max lie in [{low:g}, {high:g}] N m; with U_max = "
-        f"{np.asarray(params.u_max).tolist()} N m (from arm, thrust_coeff, drag_coeff, w_max, mass, gravity) "
-        f"they are {np.asarray(params.u_limit).tolist()}",
+        f"{np.asarray(_derived(params)['u_max']).tolist()} N m (from arm, thrust_coeff, drag_coeff, w_max, mass, "
+        f"gravity) they are {np.asarray(_derived(params)['u_limit']).tolist()}",
         given["input_cap"],
     )
     soft = np.asarray(params.soft_rate_limit)
@@ -397,7 +398,14 @@ def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
     )
 
 
+@jax.jit
+def _derived(params: EnvParams) -> dict[str, jax.Array]:
+    """The derived quantities the relation checks read, in one program (op by op, a process's first check took
+    0.3 s compiling each operation)."""
+    return {"w_hover": params.w_hover, "u_max": params.u_max, "u_limit": params.u_limit}
+
+
 def _torque_limits_ok(params: EnvParams) -> bool:
-    u_limit = np.asarray(params.u_limit)
+    u_limit = np.asarray(_derived(params)["u_limit"])
     low, high = TORQUE_LIMIT_RANGE
     return bool(np.all(np.isfinite(u_limit) & (u_limit >= low) & (u_limit <= high)))

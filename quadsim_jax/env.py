@@ -343,6 +343,13 @@ def wrap_state_angles(x: jax.Array) -> jax.Array:
     return jnp.where(inside, x, dynamics.wrap_angles(x))
 
 
+def _wrapped_given(x: jax.Array) -> jax.Array:
+    """`wrap_state_angles` of a given (concrete) state, skipped when its angles are inside already: the same
+    bits, without compiling each of its operations on a process's first `make` (0.4 s)."""
+    angles = np.asarray(x)[np.array(ANGLE_INDEX)]
+    return x if np.all((angles >= -np.pi) & (angles < np.pi)) else wrap_state_angles(x)
+
+
 def sanitize_action(action: jax.Array) -> jax.Array:
     """Clips an action to [-1, 1]^3 and replaces non-finite entries by 0."""
     action = jnp.asarray(action)
@@ -397,6 +404,6 @@ def make(**kwargs: Any) -> QuadSimEnv:
     params = make_params(**param_kwargs)
     check_compatible(config, params)
     params = params.replace(
-        initial_state=wrap_state_angles(params.initial_state), reference=wrap_state_angles(params.reference)
+        initial_state=_wrapped_given(params.initial_state), reference=_wrapped_given(params.reference)
     )
     return QuadSimEnv(config=config, params=params)

@@ -9,7 +9,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 2000
@@ -28,7 +28,8 @@ def mean_ci(values, confidence: float = CONFIDENCE) -> tuple[float, float, float
     mean = float(sample.mean())
     if sample.size < 2:
         return mean, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + confidence / 2, sample.size - 1) * sample.std(ddof=1) / math.sqrt(sample.size))
+    quantile = special.stdtrit(sample.size - 1, 0.5 + confidence / 2)  # Student t's, as scipy.stats.t.ppf
+    half = float(quantile * sample.std(ddof=1) / math.sqrt(sample.size))
     return mean, mean - half, mean + half
 
 
@@ -36,6 +37,8 @@ def iqm(values, axis: int | None = None) -> float | np.ndarray:
     """The interquartile mean: the mean of the middle 50 % (scipy's `trim_mean` with 25 % cut at each end).
 
     With `axis=None` over the finite values of `values`; with an axis, along it (every value taken as is)."""
+    from scipy import stats  # here, not at the top: importing scipy.stats costs a trainer's command 0.5 s
+
     if axis is not None:
         return stats.trim_mean(np.asarray(values, np.float64), 0.25, axis=axis)
     sample = _sample(values)

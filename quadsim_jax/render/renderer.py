@@ -10,6 +10,7 @@ time, the wrapped angle errors (reference - x) and the torques."""
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
@@ -29,16 +30,19 @@ _ARM_COLOR = (0.2, 0.2, 0.2)
 _ROTOR_COLOR = (0.25, 0.3, 0.4)
 _SPIN_COLOR = (0.85, 0.45, 0.0)
 _GHOST_MIX = 0.78
+# Jitted: two small programs compiled once, not every operation of them on its first call (0.6 s per GIF).
+_rotation = jax.jit(dynamics.rotation_matrix)
+_wrap = jax.jit(dynamics.wrap_angle)
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """(3, 3) float64 body-to-earth rotation of the paper's section II.A (`quadsim_jax.dynamics`)."""
-    return np.asarray(dynamics.rotation_matrix(float(phi), float(theta), float(psi)), np.float64)
+    return np.asarray(_rotation(float(phi), float(theta), float(psi)), np.float64)
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Angles wrapped to [-pi, pi) (`quadsim_jax.dynamics.wrap_angle`)."""
-    return np.asarray(dynamics.wrap_angle(np.asarray(angle)), np.float64)
+    return np.asarray(_wrap(np.asarray(angle)), np.float64)
 
 
 def camera_basis(azimuth: float, elevation: float) -> np.ndarray:
