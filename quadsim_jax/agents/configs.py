@@ -121,13 +121,10 @@ class SACNetworkConfig(NetworkConfig):
     per_axis_critic: bool = setting(
         True, "Q as a sum over the axes of one MLP of each axis' errors and action, as the cost is"
     )
-    critic_layer_norm: bool = setting(False, "layer normalisation after each hidden layer of the critics")
+    critic_layer_norm: bool = setting(True, "layer normalisation after each hidden layer of the critics")
 
     def _extra_kwargs(self) -> dict[str, Any]:
-        kwargs: dict[str, Any] = {"per_axis_critic": self.per_axis_critic}
-        if self.critic_layer_norm:  # only where set: the defaults' checkpoints keep their network config
-            kwargs["q_network_layer_norm"] = True
-        return kwargs
+        return {"per_axis_critic": self.per_axis_critic, "q_network_layer_norm": self.critic_layer_norm}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -220,8 +220,13 @@ class SACConfig(TrainerConfig):
 
     ALGO: ClassVar[str] = "sac"
 
-    num_timesteps: int = _timesteps(500_000, ", the replay prefill included")
+    num_timesteps: int = _timesteps(1_000_000, ", the replay prefill included")
     num_envs: int = _num_envs(128)
+    num_evals: int = setting(
+        11,
+        "evaluations (progress lines) over the run, the first before training (on two host devices XLA holds memory "
+        "per update until an epoch's program ends: fewer, longer epochs take more)",
+    )
     learning_rate: float = _learning_rate(1e-3, " of the actor and the critic (the start of the schedule)")
     final_learning_rate: float = _final_learning_rate()
     learning_rate_warmup: float = _learning_rate_warmup()

@@ -38,7 +38,7 @@ def test_the_simulator_gradient_matches_central_differences():
         (SACConfig(tau=0.0), "tau"),
         (SACConfig(discounting=1.5), "discounting"),
         (SACConfig(reward_scaling=-1.0), "reward_scaling"),
-        (SACConfig(min_replay_size=600_000), "min_replay_size"),
+        (SACConfig(num_timesteps=500_000, min_replay_size=600_000), "min_replay_size"),
         (SACConfig(max_replay_size=100), "max_replay_size"),
         (SACConfig(grad_updates_per_step=0), "grad_updates_per_step"),
         (SACConfig(target_entropy=float("nan")), "target_entropy"),

@@ -196,7 +196,8 @@ def test_critic_layer_norm_makes_q_blind_to_the_scale_of_a_relu_layer_before_it(
     assert np.abs(plain - plain_scaled).max() > 0.5 * np.abs(plain).max()
 
 
-def test_the_sac_config_asks_for_critic_layer_norm_only_where_set():
+def test_the_sac_config_records_its_critic_layer_norm_for_the_checkpoint():
     config = RunConfig.default("sac")
-    assert "q_network_layer_norm" not in config.network.factory_kwargs()  # the defaults' checkpoints unchanged
-    assert config.replace(network={"critic_layer_norm": True}).network.factory_kwargs()["q_network_layer_norm"]
+    assert config.network.factory_kwargs()["q_network_layer_norm"] is True
+    off = config.replace(network={"critic_layer_norm": False})
+    assert off.network.factory_kwargs()["q_network_layer_norm"] is False
