@@ -313,11 +313,12 @@ def _check_weakest_motors(params: EnvParams, r: float) -> None:
     weakest = params.replace(thrust_coeff=params.thrust_coeff * (1 - r), drag_coeff=params.drag_coeff * (1 - r))
     subject = f"small enough that w_max={float(params.w_max):g} rad/s stays "
     _require_above_hover(weakest, "motor_randomization", r, subject, "(1 - r)")
+    u_limit = _derived(weakest)["u_limit"]
     require(
-        _torque_limits_ok(weakest),
+        _torque_limits_ok(u_limit),
         "motor_randomization",
         f"small enough that the torque limits input_cap * U_max stay in [{TORQUE_LIMIT_RANGE[0]:g}, "
-        f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {np.asarray(_derived(weakest)['u_limit'])}",
+        f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {u_limit}",
         r,
     )
 
@@ -373,13 +374,14 @@ def _require_above_hover(params: EnvParams, field: str, value: Any, subject: str
 def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
     inputs = f" (mass={given['mass']!r}, gravity={given['gravity']!r}, thrust_coeff={given['thrust_coeff']!r})"
     _require_above_hover(params, "w_max", given["w_max"], note=inputs)
+    derived = _derived(params)
     low, high = TORQUE_LIMIT_RANGE
     require(
-        _torque_limits_ok(params),
+        _torque_limits_ok(derived["u_limit"]),
         "input_cap",
         f"such that the torque limits input_cap * U_max lie in [{low:g}, {high:g}] N m; with U_max = "
-        f"{np.asarray(_derived(params)['u_max']).tolist()} N m (from arm, thrust_coeff, drag_coeff, w_max, mass, "
-        f"gravity) they are {np.asarray(_derived(params)['u_limit']).tolist()}",
+        f"{derived['u_max'].tolist()} N m (from arm, thrust_coeff, drag_coeff, w_max, mass, gravity) they are "
+        f"{derived['u_limit'].tolist()}",
         given["input_cap"],
     )
     soft = np.asarray(params.soft_rate_limit)
@@ -398,14 +400,17 @@ def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
     )
 
 
+def _derived(params: EnvParams) -> dict[str, np.ndarray]:
+    """The derived quantities the relation checks read, from one jitted program (op by op, a process's first check
+    took 0.3 s compiling each operation)."""
+    return {name: np.asarray(value) for name, value in _derived_program(params).items()}
+
+
 @jax.jit
-def _derived(params: EnvParams) -> dict[str, jax.Array]:
-    """The derived quantities the relation checks read, in one program (op by op, a process's first check took
-    0.3 s compiling each operation)."""
+def _derived_program(params: EnvParams) -> dict[str, jax.Array]:
     return {"w_hover": params.w_hover, "u_max": params.u_max, "u_limit": params.u_limit}
 
 
-def _torque_limits_ok(params: EnvParams) -> bool:
-    u_limit = np.asarray(_derived(params)["u_limit"])
+def _torque_limits_ok(u_limit: np.ndarray) -> bool:
     low, high = TORQUE_LIMIT_RANGE
     return bool(np.all(np.isfinite(u_limit) & (u_limit >= low) & (u_limit <= high)))
