@@ -32,6 +32,10 @@ def _num_envs(default: int) -> Any:
     return setting(default, "parallel training envs per seed (split across local devices)")
 
 
+def _num_evals(default: int, note: str = "") -> Any:
+    return setting(default, f"evaluations (progress lines) over the run, the first before training{note}")
+
+
 def _learning_rate(default: float, note: str = "") -> Any:
     return setting(default, f"Adam learning rate{note}")
 
@@ -68,7 +72,7 @@ class TrainerConfig:
     num_envs: int = _num_envs(1)
     learning_rate: float = _learning_rate(1e-3)
     normalize_observations: bool = setting(True, "running mean/std observation normaliser (saved with the policy)")
-    num_evals: int = setting(6, "evaluations (progress lines) over the run, the first before training")
+    num_evals: int = _num_evals(6)
     num_eval_envs: int = setting(32, "episodes of the validation battery per evaluation during training")
     max_devices_per_host: int = setting(0, "use at most this many local devices (0: all)")
     deterministic_eval: bool = setting(True, "evaluate the policy's mean action")
@@ -222,10 +226,10 @@ class SACConfig(TrainerConfig):
 
     num_timesteps: int = _timesteps(1_000_000, ", the replay prefill included")
     num_envs: int = _num_envs(128)
-    num_evals: int = setting(
+    num_evals: int = _num_evals(
         11,
-        "evaluations (progress lines) over the run, the first before training (on two host devices XLA holds memory "
-        "per update until an epoch's program ends: fewer, longer epochs take more)",
+        " (on two host devices XLA holds memory per update until an epoch's program ends: fewer, longer epochs take "
+        "more)",
     )
     learning_rate: float = _learning_rate(1e-3, " of the actor and the critic (the start of the schedule)")
     final_learning_rate: float = _final_learning_rate()
