@@ -312,8 +312,9 @@ def check_compatible(config: EnvConfig, params: EnvParams) -> None:
 def _check_weakest_motors(params: EnvParams, r: float) -> None:
     weakest = params.replace(thrust_coeff=params.thrust_coeff * (1 - r), drag_coeff=params.drag_coeff * (1 - r))
     subject = f"small enough that w_max={float(params.w_max):g} rad/s stays "
-    _require_above_hover(weakest, "motor_randomization", r, subject, "(1 - r)")
-    u_limit = _derived(weakest)["u_limit"]
+    derived = _derived(weakest)
+    _require_above_hover(weakest, derived, "motor_randomization", r, subject, "(1 - r)")
+    u_limit = derived["u_limit"]
     require(
         _torque_limits_ok(u_limit),
         "motor_randomization",
@@ -364,17 +365,25 @@ def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
     return check_values(name, spec, array, value, dtype)
 
 
-def _require_above_hover(params: EnvParams, field: str, value: Any, subject: str = "", scale: str = "", note: str = ""):
-    """Raises ValueError naming `field` unless `params.w_max` exceeds the hover speed."""
-    w_hover = float(_derived(params)["w_hover"])
+def _require_above_hover(
+    params: EnvParams,
+    derived: dict[str, np.ndarray],
+    field: str,
+    value: Any,
+    subject: str = "",
+    scale: str = "",
+    note: str = "",
+):
+    """Raises ValueError naming `field` unless `params.w_max` exceeds the hover speed (`derived`: its `_derived`)."""
+    w_hover = float(derived["w_hover"])
     hover = f"the hover speed sqrt(m g / 4 b{' ' + scale if scale else ''}) = {w_hover:.6g} rad/s"
     require(bool(params.w_max > w_hover), field, f"{subject}above {hover}{note}", value)
 
 
 def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
     inputs = f" (mass={given['mass']!r}, gravity={given['gravity']!r}, thrust_coeff={given['thrust_coeff']!r})"
-    _require_above_hover(params, "w_max", given["w_max"], note=inputs)
     derived = _derived(params)
+    _require_above_hover(params, derived, "w_max", given["w_max"], note=inputs)
     low, high = TORQUE_LIMIT_RANGE
     require(
         _torque_limits_ok(derived["u_limit"]),
