@@ -100,9 +100,22 @@ class PPONetworkConfig(NetworkConfig):
     value_hidden_layer_sizes: tuple[int, ...] = setting((64, 64), "value MLP hidden sizes")
     distribution: str = setting("tanh_normal", "policy action distribution", choices=DISTRIBUTIONS)
     init_noise_std: float = setting(0.3, "initial std of the policy's Gaussian (distribution normal only)")
+    policy_output_init_scale: float = setting(
+        1.0, "factor on the policy's output-layer weights at initialisation (small: actions start near zero)"
+    )
+
+    def validate(self) -> None:
+        """Raises ValueError as `NetworkConfig.validate`, or for an initial std or output scale that is not positive."""
+        super().validate()
+        for name in ("init_noise_std", "policy_output_init_scale"):
+            value = getattr(self, name)
+            if not 0 < value < float("inf"):
+                raise ValueError(f"{name} must be positive and finite; got {value}")
 
     def _extra_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {"distribution_type": self.distribution}
+        if self.policy_output_init_scale != 1.0:
+            kwargs["output_init_scale"] = self.policy_output_init_scale
         if self.distribution == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
             kwargs.update(noise_std_type="log", init_noise_std=self.init_noise_std)
         return kwargs

@@ -111,15 +111,30 @@ def make_ppo_networks(
     odd_policy: bool = False,
     per_axis_policy: bool = False,
     anchored_policy: bool = False,
+    output_init_scale: float = 1.0,
     **kwargs: Any,
 ):
-    """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked."""
+    """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked and its output layer's initial
+    weights multiplied by `output_init_scale`."""
     base = _ppo_networks.make_ppo_networks(observation_size, action_size, **kwargs)
     normal = kwargs.get("distribution_type", "tanh_normal") == "normal"
     if per_axis_policy and normal and kwargs.get("noise_std_type") != "log":
         raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
+    policy = base.policy_network
+    if not per_axis_policy:
+        policy = _networks.FeedForwardNetwork(
+            init=lambda key: _scale_output_layer(base.policy_network.init(key), output_init_scale),
+            apply=policy.apply,
+        )
     policy = _structured(
-        base.policy_network, observation_size, action_size, odd_policy, per_axis_policy, anchored_policy, **kwargs
+        policy,
+        observation_size,
+        action_size,
+        odd_policy,
+        per_axis_policy,
+        anchored_policy,
+        output_init_scale=output_init_scale,
+        **kwargs,
     )
     return base.replace(policy_network=policy)
 
@@ -252,13 +267,14 @@ def _per_axis_q_network(
 
 
 def _scale_output_layer(params, scale: float):
-    """`params` of a `PerAxisMLP` with its output layer's kernel multiplied by `scale`."""
+    """`params` of a `PerAxisMLP` or of brax's `MLP` with its output layer's kernel multiplied by `scale`."""
     if scale == 1.0:
         return params
-    layers = params["params"]["MLP_0"]
-    last = f"hidden_{len(layers) - 1}"
+    nested = "MLP_0" in params["params"]
+    layers = params["params"]["MLP_0"] if nested else params["params"]
+    last = f"hidden_{sum(name.startswith('hidden_') for name in layers) - 1}"
     scaled = {**layers, last: {**layers[last], "kernel": layers[last]["kernel"] * scale}}
-    return {**params, "params": {**params["params"], "MLP_0": scaled}}
+    return {**params, "params": {**params["params"], "MLP_0": scaled} if nested else scaled}
 
 
 def _odd(policy, action_size: int):
@@ -286,7 +302,7 @@ def _anchored(policy, action_size: int, observation_size: int):
 
 
 for _factory, _base, _extra in (
-    (make_ppo_networks, _ppo_networks.make_ppo_networks, {}),
+    (make_ppo_networks, _ppo_networks.make_ppo_networks, {"output_init_scale": 1.0}),
     (make_sac_networks, _sac_networks.make_sac_networks, {"per_axis_critic": False}),
     (make_apg_networks, _apg_networks.make_apg_networks, {}),
 ):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax import make_paper_eval, rollout, stateless
-from quadsim_jax.agents.configs import APGConfig, PPOConfig, SACConfig
+from quadsim_jax.agents.configs import APGConfig, PPOConfig, PPONetworkConfig, SACConfig
 
 
 def test_the_simulator_gradient_matches_central_differences():
@@ -53,6 +53,19 @@ def test_the_simulator_gradient_matches_central_differences():
 def test_configs_refuse_bad_fields_by_name(config, field):
     with pytest.raises(ValueError, match=field):
         config.validate(1)
+
+
+@pytest.mark.parametrize(
+    "network, field",
+    [
+        (PPONetworkConfig(policy_output_init_scale=0.0), "policy_output_init_scale must be positive"),
+        (PPONetworkConfig(policy_output_init_scale=float("inf")), "policy_output_init_scale must be positive"),
+        (PPONetworkConfig(init_noise_std=-0.3), "init_noise_std must be positive"),
+    ],
+)
+def test_network_configs_refuse_bad_fields_by_name(network, field):
+    with pytest.raises(ValueError, match=field):
+        network.validate()
 
 
 def test_configs_refuse_batches_that_do_not_split_over_the_devices():

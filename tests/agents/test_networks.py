@@ -83,6 +83,19 @@ def test_anchored_policy_gives_no_torque_at_zero_error_without_being_odd():
     assert np.abs(_loc(apply(-obs)) + _loc(apply(obs))).max() > 1e-3
 
 
+@pytest.mark.parametrize("per_axis", [True, False], ids=["per_axis", "brax_mlp"])
+def test_output_init_scale_shrinks_the_initial_mean_action_and_nothing_else(per_axis):
+    obs = 3.0 * jax.random.normal(jax.random.PRNGKey(2), (256, 6))
+    outs = {}
+    for scale in (1.0, 0.01):
+        nets = networks.make_ppo_networks(6, 3, per_axis_policy=per_axis, output_init_scale=scale, **SMALL)
+        params = nets.policy_network.init(jax.random.PRNGKey(1))
+        outs[scale] = np.asarray(nets.policy_network.apply(None, params, obs))
+    # The output layer's bias starts at zero, so its kernel scaled by s scales every output (loc and scale) by s.
+    np.testing.assert_allclose(outs[0.01], 0.01 * outs[1.0], rtol=1e-5, atol=1e-7)
+    assert np.abs(outs[1.0][:, :3]).mean() > 0.3  # the plain init acts
+
+
 def test_invalid_per_axis_settings_raise():
     with pytest.raises(ValueError, match="6 observations and 3 actions"):
         networks.make_ppo_networks(8, 3, per_axis_policy=True)
