@@ -167,6 +167,11 @@ class PPOConfig(TrainerConfig):
     learning_rate_schedule: str = setting(
         "NONE", "ADAPTIVE_KL: brax adapts the lr toward desired_kl", choices=LR_SCHEDULES
     )
+    target_kl: float = setting(
+        0.0,
+        "stop an update's SGD once a minibatch's KL to the rollout policy exceeds 1.5 x this, as SB3's target_kl "
+        "(0: off)",
+    )
     desired_kl: float = setting(0.01, "target KL per minibatch for the ADAPTIVE_KL schedule")
     learning_rate_schedule_min_lr: float = setting(1e-5, "lower lr bound of ADAPTIVE_KL")
     learning_rate_schedule_max_lr: float = setting(1e-2, "upper lr bound of ADAPTIVE_KL")
@@ -179,6 +184,8 @@ class PPOConfig(TrainerConfig):
             raise ValueError(f"max_grad_norm must be >= 0 (0: off); got {self.max_grad_norm}")
         if self.entropy_cost < 0:
             raise ValueError(f"entropy_cost must be >= 0; got {self.entropy_cost}")
+        if self.target_kl < 0:
+            raise ValueError(f"target_kl must be >= 0 (0: off); got {self.target_kl}")
         for name, plain in (("final_learning_rate", 1.0), ("learning_rate_warmup", 0.0)):
             if self.learning_rate_schedule == "ADAPTIVE_KL" and getattr(self, name) != plain:
                 raise ValueError(

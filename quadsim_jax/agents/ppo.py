@@ -35,6 +35,8 @@ from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 
+KL_STOP_FACTOR = 1.5  # SB3's: SGD stops once a minibatch's KL exceeds 1.5 * target_kl
+
 
 @struct.dataclass
 class TrainState:
@@ -99,12 +101,15 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         )
 
     def minibatch_step(carry, data, normalizer):
-        optimizer_state, params, key = carry
+        optimizer_state, params, key, stopped = carry
         key, k_loss = jax.random.split(key)
         (_, metrics), grads = grad_fn(params, normalizer, data, k_loss)
         grads = jax.lax.pmean(grads, DEVICE_AXIS)
+        kl_mean = jax.lax.pmean(metrics["kl_mean"], DEVICE_AXIS)
+        if config.target_kl:  # SB3's early stop: this minibatch's step and the update's later ones are skipped
+            stopped = stopped | (kl_mean > KL_STOP_FACTOR * config.target_kl)
+        before = optimizer_state, params
         if adaptive_kl:
-            kl_mean = jax.lax.pmean(metrics["kl_mean"], DEVICE_AXIS)
             optimizer_state, lr = ppo_optimizer.adaptive_kl_learning_rate(
                 optimizer_state,
                 kl_mean,
@@ -117,17 +122,25 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
             lr = optimizer_state[-1].hyperparams["learning_rate"]
         elif not adaptive_kl:
             lr = jnp.asarray(config.learning_rate, jnp.float32)
-        return (optimizer_state, optax.apply_updates(params, updates), key), {**metrics, "learning_rate": lr}
+        optimizer_state, params = optimizer_state, optax.apply_updates(params, updates)
+        if config.target_kl:
+            optimizer_state, params = jax.tree.map(
+                lambda old, new: jnp.where(stopped, old, new), before, (optimizer_state, params)
+            )
+        metrics = {**metrics, "learning_rate": lr, "sgd_steps_taken": 1.0 - stopped.astype(jnp.float32)}
+        return (optimizer_state, params, key, stopped), metrics
 
     def sgd_epoch(carry, _, data, normalizer):
-        optimizer_state, params, key = carry
+        optimizer_state, params, key, stopped = carry
         key, k_perm, k_grad = jax.random.split(key, 3)
         shuffled = jax.tree.map(
             lambda x: jnp.reshape(jax.random.permutation(k_perm, x), (num_minibatches, -1) + x.shape[1:]), data
         )
         step = functools.partial(minibatch_step, normalizer=normalizer)
-        (optimizer_state, params, _), metrics = jax.lax.scan(step, (optimizer_state, params, k_grad), shuffled)
-        return (optimizer_state, params, key), metrics
+        (optimizer_state, params, _, stopped), metrics = jax.lax.scan(
+            step, (optimizer_state, params, k_grad, stopped), shuffled
+        )
+        return (optimizer_state, params, key, stopped), metrics
 
     def update(state: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         key, k_sgd, k_unroll = jax.random.split(state.key, 3)
@@ -153,8 +166,11 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         if not adaptive_kl:
             normalizer = update_normalizer(normalizer, data.observation)
         epoch = functools.partial(sgd_epoch, data=data, normalizer=normalizer)
-        (optimizer_state, params, _), metrics = jax.lax.scan(
-            epoch, (state.optimizer_state, state.params, k_sgd), None, length=config.num_updates_per_batch
+        (optimizer_state, params, _, _), metrics = jax.lax.scan(
+            epoch,
+            (state.optimizer_state, state.params, k_sgd, jnp.zeros((), bool)),
+            None,
+            length=config.num_updates_per_batch,
         )
         if adaptive_kl:
             normalizer = update_normalizer(normalizer, data.observation)

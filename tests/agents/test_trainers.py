@@ -151,6 +151,31 @@ def test_learning_rate_decays_linearly_to_its_final_fraction_at_the_last_gradien
     assert driver.learning_rate_schedule(default) == default.learning_rate  # constant: the defaults' runs unchanged
 
 
+def test_ppo_target_kl_skips_the_steps_after_a_minibatch_strays_and_no_step_below_it():
+    trainer, config = TRAINERS["ppo"]
+
+    def run(target_kl):
+        states, metrics = jax.jit(trainer.make_train(config.replace(trainer={"target_kl": target_kl})))(
+            jax.random.PRNGKey(0)
+        )
+        counts = {int(x) for x in jax.tree.leaves(states.optimizer_state) if jnp.ndim(x) == 0 and x.dtype == jnp.int32}
+        return states.params, metrics, counts
+
+    steps = config.trainer.gradient_steps
+    off, off_metrics, off_counts = run(0.0)
+    never, never_metrics, never_counts = run(1e6)
+    assert off_counts == never_counts == {steps}
+    np.testing.assert_array_equal(never_metrics["sgd_steps_taken"], 1.0)
+    assert _distance(never, off) < 1e-6 * _distance(off, jax.tree.map(jnp.zeros_like, off))
+    # The normaliser moves before each update's first minibatch, so its KL is above zero: no step is ever taken.
+    _, always_metrics, always_counts = run(1e-12)
+    assert always_counts == {0}
+    np.testing.assert_array_equal(always_metrics["sgd_steps_taken"], 0.0)
+    # At the median KL, some updates stop early and the rest run to the end.
+    taken = run(float(np.median(off_metrics["kl_mean"])))[1]["sgd_steps_taken"]
+    assert 0.0 < float(np.mean(taken)) < 1.0
+
+
 def test_learning_rate_warms_up_linearly_from_zero_then_decays():
     _, config = TRAINERS["ppo"]
     trainer = config.replace(trainer={"learning_rate_warmup": 0.2, "final_learning_rate": 0.5}).trainer
