@@ -167,6 +167,9 @@ class PPOConfig(TrainerConfig):
     learning_rate_schedule: str = setting(
         "NONE", "ADAPTIVE_KL: brax adapts the lr toward desired_kl", choices=LR_SCHEDULES
     )
+    normalizer_freeze_after: float = setting(
+        1.0, "share of the run's env steps after which the observation normaliser stops learning (1: never frozen)"
+    )
     target_kl: float = setting(
         0.0,
         "stop an update's SGD once a minibatch's KL to the rollout policy exceeds 1.5 x this, as SB3's target_kl "
@@ -207,7 +210,7 @@ class PPOConfig(TrainerConfig):
         return (*super()._positive(), "desired_kl", "clipping_epsilon", "reward_scaling")
 
     def _fractions(self) -> tuple[str, ...]:
-        return "discounting", "gae_lambda", "final_learning_rate"
+        return "discounting", "gae_lambda", "final_learning_rate", "normalizer_freeze_after"
 
     @property
     def steps_per_update(self) -> int:

@@ -76,10 +76,16 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
     unrolls = config.batch_size * config.num_minibatches // config.num_envs
     num_minibatches = config.num_minibatches
 
-    def update_normalizer(normalizer, observation):
+    freeze_step = int(config.normalizer_freeze_after * config.total_steps)
+
+    def update_normalizer(normalizer, observation, env_steps):
         if not config.normalize_observations:
             return normalizer
-        return running_statistics.update(normalizer, observation, pmap_axis_name=DEVICE_AXIS)
+        updated = running_statistics.update(normalizer, observation, pmap_axis_name=DEVICE_AXIS)
+        if config.normalizer_freeze_after < 1.0:
+            learning = env_steps < freeze_step
+            updated = jax.tree.map(lambda new, old: jnp.where(learning, new, old), updated, normalizer)
+        return updated
 
     def init(key: jax.Array, device: jax.Array, initial: AgentParams | None = None) -> TrainState:
         k_policy, k_value, k_env, k_train = jax.random.split(key, 4)
@@ -164,7 +170,7 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         data = jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
         normalizer = state.normalizer_params
         if not adaptive_kl:
-            normalizer = update_normalizer(normalizer, data.observation)
+            normalizer = update_normalizer(normalizer, data.observation, state.env_steps)
         epoch = functools.partial(sgd_epoch, data=data, normalizer=normalizer)
         (optimizer_state, params, _, _), metrics = jax.lax.scan(
             epoch,
@@ -173,7 +179,7 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
             length=config.num_updates_per_batch,
         )
         if adaptive_kl:
-            normalizer = update_normalizer(normalizer, data.observation)
+            normalizer = update_normalizer(normalizer, data.observation, state.env_steps)
         extras = data.extras["state_extras"]
         ended = jax.lax.psum(jnp.sum(extras["episode_done"]), DEVICE_AXIS)
         returns = jax.lax.psum(jnp.sum(extras["episode_metrics"]["sum_reward"] * extras["episode_done"]), DEVICE_AXIS)

@@ -48,6 +48,8 @@ def test_the_simulator_gradient_matches_central_differences():
         (PPOConfig(learning_rate_warmup=0.1, learning_rate_schedule="ADAPTIVE_KL"), "learning_rate_warmup must be 0"),
         (SACConfig(learning_rate_warmup=1.0), "learning_rate_warmup"),
         (PPOConfig(learning_rate_warmup=-0.1), "learning_rate_warmup"),
+        (PPOConfig(normalizer_freeze_after=0.0), r"normalizer_freeze_after must be in \(0, 1\]"),
+        (PPOConfig(target_kl=-0.01), "target_kl must be >= 0"),
     ],
 )
 def test_configs_refuse_bad_fields_by_name(config, field):

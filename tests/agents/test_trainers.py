@@ -176,6 +176,18 @@ def test_ppo_target_kl_skips_the_steps_after_a_minibatch_strays_and_no_step_belo
     assert 0.0 < float(np.mean(taken)) < 1.0
 
 
+@pytest.mark.parametrize("freeze_after", [1.0, 0.5, 0.01])
+def test_ppo_normaliser_learns_from_the_updates_before_its_freeze_only(freeze_after):
+    trainer, config = TRAINERS["ppo"]
+    config = config.replace(trainer={"normalizer_freeze_after": freeze_after})
+    states, _ = jax.jit(trainer.make_train(config))(jax.random.PRNGKey(0))
+    per_update, total = config.trainer.steps_per_update, config.trainer.total_steps
+    learning = [k for k in range(total // per_update) if k * per_update < int(freeze_after * total)]
+    assert len(learning) == {1.0: total // per_update, 0.5: total // per_update // 2, 0.01: 1}[freeze_after]
+    count = states.normalizer_params.count  # brax's UInt64: (hi, lo) 32-bit words
+    assert int(count.hi) * 2**32 + int(count.lo) == len(learning) * per_update  # one sample per env step
+
+
 def test_learning_rate_warms_up_linearly_from_zero_then_decays():
     _, config = TRAINERS["ppo"]
     trainer = config.replace(trainer={"learning_rate_warmup": 0.2, "final_learning_rate": 0.5}).trainer
