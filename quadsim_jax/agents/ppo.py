@@ -9,7 +9,9 @@ its own networks, optimiser, normaliser, envs and key.
 The update is brax's: rollouts of `unroll_length` steps from `num_envs` envs, the normaliser updated on the
 batch, then `num_updates_per_batch` epochs of SGD over `num_minibatches` shuffled minibatches; with the
 `ADAPTIVE_KL` schedule the learning rate follows the KL of each minibatch and the normaliser is updated
-after SGD, as brax does.
+after SGD, as brax does. Two options of this package's own: `target_kl` skips an update's remaining minibatch
+steps once one minibatch's KL to the rollout policy exceeds 1.5 times it (SB3's early stop), and
+`normalizer_freeze_after` stops the normaliser learning after that share of the run.
 """
 
 from __future__ import annotations
