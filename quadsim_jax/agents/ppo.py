@@ -131,7 +131,7 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         elif not adaptive_kl:
             lr = jnp.asarray(config.learning_rate, jnp.float32)
         optimizer_state, params = optimizer_state, optax.apply_updates(params, updates)
-        if config.target_kl:
+        if config.target_kl:  # a skipped step leaves Adam's state, and so a schedule's count, as it was
             optimizer_state, params = jax.tree.map(
                 lambda old, new: jnp.where(stopped, old, new), before, (optimizer_state, params)
             )
