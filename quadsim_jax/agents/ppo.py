@@ -29,6 +29,7 @@ from quadsim_jax.agents import driver
 from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import DEVICE_AXIS, Trainer
+from quadsim_jax.env import select
 
 # isort: split
 from brax.training import acting
@@ -85,8 +86,7 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
             return normalizer
         updated = running_statistics.update(normalizer, observation, pmap_axis_name=DEVICE_AXIS)
         if config.normalizer_freeze_after < 1.0:
-            learning = env_steps < freeze_step
-            updated = jax.tree.map(lambda new, old: jnp.where(learning, new, old), updated, normalizer)
+            updated = select(env_steps < freeze_step, updated, normalizer)
         return updated
 
     def init(key: jax.Array, device: jax.Array, initial: AgentParams | None = None) -> TrainState:
@@ -113,7 +113,8 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
         key, k_loss = jax.random.split(key)
         (_, metrics), grads = grad_fn(params, normalizer, data, k_loss)
         grads = jax.lax.pmean(grads, DEVICE_AXIS)
-        kl_mean = jax.lax.pmean(metrics["kl_mean"], DEVICE_AXIS)
+        if adaptive_kl or config.target_kl:
+            kl_mean = jax.lax.pmean(metrics["kl_mean"], DEVICE_AXIS)
         if config.target_kl:  # SB3's early stop: this minibatch's step and the update's later ones are skipped
             stopped = stopped | (kl_mean > KL_STOP_FACTOR * config.target_kl)
         before = optimizer_state, params
@@ -130,11 +131,9 @@ def make_trainer(run_config: RunConfig, devices: int = 1) -> Trainer:
             lr = optimizer_state[-1].hyperparams["learning_rate"]
         elif not adaptive_kl:
             lr = jnp.asarray(config.learning_rate, jnp.float32)
-        optimizer_state, params = optimizer_state, optax.apply_updates(params, updates)
+        params = optax.apply_updates(params, updates)
         if config.target_kl:  # a skipped step leaves Adam's state, and so a schedule's count, as it was
-            optimizer_state, params = jax.tree.map(
-                lambda old, new: jnp.where(stopped, old, new), before, (optimizer_state, params)
-            )
+            optimizer_state, params = select(stopped, before, (optimizer_state, params))
         metrics = {**metrics, "learning_rate": lr, "sgd_steps_taken": 1.0 - stopped.astype(jnp.float32)}
         return (optimizer_state, params, key, stopped), metrics
 
