@@ -30,6 +30,7 @@ ALGORITHMS = ("ppo", "sac", "apg")
 SEED_LIMIT = 2**32  # seeds are drawn as jax.random.PRNGKey(seed): 32 bits
 ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
+BRAX_MIN_STD = 1e-3  # the floor of brax's tanh-normal std (`NormalTanhDistribution`)
 __all__ = [
     "ACTIVATIONS",
     "ALGORITHMS",
@@ -103,19 +104,28 @@ class PPONetworkConfig(NetworkConfig):
     policy_output_init_scale: float = setting(
         1.0, "factor on the policy's output-layer weights at initialisation (small: actions start near zero)"
     )
+    policy_min_std: float = setting(
+        BRAX_MIN_STD, "floor of the tanh-normal policy's std before the squash (distribution tanh_normal only)"
+    )
 
     def validate(self) -> None:
         """Raises ValueError as `NetworkConfig.validate`, or for an initial std or output scale that is not positive."""
         super().validate()
-        for name in ("init_noise_std", "policy_output_init_scale"):
+        for name in ("init_noise_std", "policy_output_init_scale", "policy_min_std"):
             value = getattr(self, name)
             if not 0 < value < float("inf"):
                 raise ValueError(f"{name} must be positive and finite; got {value}")
+        if self.distribution == "normal" and self.policy_min_std != BRAX_MIN_STD:
+            raise ValueError(
+                f"policy_min_std applies to distribution tanh_normal only; got {self.policy_min_std} with normal"
+            )
 
     def _extra_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {"distribution_type": self.distribution}
         if self.policy_output_init_scale != 1.0:
             kwargs["output_init_scale"] = self.policy_output_init_scale
+        if self.policy_min_std != BRAX_MIN_STD:
+            kwargs["min_std"] = self.policy_min_std
         if self.distribution == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
             kwargs.update(noise_std_type="log", init_noise_std=self.init_noise_std)
         return kwargs

@@ -32,6 +32,7 @@ from quadsim_jax import _brax_compat
 from quadsim_jax.agents.configs import NetworkConfig
 
 # isort: split
+from brax.training import distribution as _distribution
 from brax.training import networks as _networks
 from brax.training import types as _types
 from brax.training.agents.apg import networks as _apg_networks
@@ -112,12 +113,18 @@ def make_ppo_networks(
     per_axis_policy: bool = False,
     anchored_policy: bool = False,
     output_init_scale: float = 1.0,
+    min_std: float | None = None,
     **kwargs: Any,
 ):
-    """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked and its output layer's initial
-    weights multiplied by `output_init_scale`."""
+    """brax's `make_ppo_networks`, with the policy made odd and/or per-axis as asked, its output layer's initial
+    weights multiplied by `output_init_scale` and, if given, its tanh-normal's std floored at `min_std`."""
     base = _ppo_networks.make_ppo_networks(observation_size, action_size, **kwargs)
     normal = kwargs.get("distribution_type", "tanh_normal") == "normal"
+    if min_std is not None:
+        if normal:
+            raise ValueError("min_std floors the tanh_normal distribution's std; distribution_type is 'normal'")
+        floored = _distribution.NormalTanhDistribution(event_size=action_size, min_std=min_std)
+        base = base.replace(parametric_action_distribution=floored)
     if per_axis_policy and normal and kwargs.get("noise_std_type") != "log":
         raise ValueError("per_axis_policy with distribution_type 'normal' needs noise_std_type 'log'")
     policy = base.policy_network
@@ -302,7 +309,7 @@ def _anchored(policy, action_size: int, observation_size: int):
 
 
 for _factory, _base, _extra in (
-    (make_ppo_networks, _ppo_networks.make_ppo_networks, {"output_init_scale": 1.0}),
+    (make_ppo_networks, _ppo_networks.make_ppo_networks, {"output_init_scale": 1.0, "min_std": None}),
     (make_sac_networks, _sac_networks.make_sac_networks, {"per_axis_critic": False}),
     (make_apg_networks, _apg_networks.make_apg_networks, {}),
 ):

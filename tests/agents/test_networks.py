@@ -96,6 +96,22 @@ def test_output_init_scale_shrinks_the_initial_mean_action_and_nothing_else(per_
     assert np.abs(outs[1.0][:, :3]).mean() > 0.3  # the plain init acts
 
 
+def test_min_std_floors_the_policy_std_and_leaves_the_mean_action():
+    obs = 3.0 * jax.random.normal(jax.random.PRNGKey(2), (256, 6))
+    plain = networks.make_ppo_networks(6, 3, per_axis_policy=True, **SMALL)
+    floored = networks.make_ppo_networks(6, 3, per_axis_policy=True, min_std=0.2, **SMALL)
+    params = plain.policy_network.init(jax.random.PRNGKey(1))
+    raw = np.asarray(plain.policy_network.apply(None, params, obs), np.float64)
+    raw[:, 3:] -= 30.0  # scale logits far below zero, where only the floor is left
+    for nets, floor in ((plain, 1e-3), (floored, 0.2)):
+        dist = nets.parametric_action_distribution.create_dist(jnp.asarray(raw, jnp.float32))
+        np.testing.assert_allclose(dist.scale, np.log1p(np.exp(raw[:, 3:])) + floor, rtol=1e-6, atol=1e-9)
+        mode = nets.parametric_action_distribution.mode(jnp.asarray(raw, jnp.float32))
+        np.testing.assert_allclose(mode, np.tanh(raw[:, :3]), rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="min_std floors the tanh_normal"):
+        networks.make_ppo_networks(6, 3, min_std=0.2, distribution_type="normal")
+
+
 def test_invalid_per_axis_settings_raise():
     with pytest.raises(ValueError, match="6 observations and 3 actions"):
         networks.make_ppo_networks(8, 3, per_axis_policy=True)
@@ -104,7 +120,7 @@ def test_invalid_per_axis_settings_raise():
 
 
 def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
-    config = RunConfig.default("ppo").replace(network=SMALL)  # odd and per axis, the defaults
+    config = RunConfig.default("ppo").replace(network={**SMALL, "policy_min_std": 0.2})  # odd and per axis
     nets = checkpoint.network_factory("ppo", **networks.factory_kwargs(config.network))(
         6, 3, preprocess_observations_fn=running_statistics.normalize
     )
@@ -116,7 +132,11 @@ def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
         nets.value_network.init(jax.random.PRNGKey(6)),
     )
     folder = checkpoint.save(tmp_path, 7, params, config)
-    assert checkpoint.load_config(folder)["network_factory_kwargs"]["per_axis_policy"] is True
+    saved = checkpoint.load_config(folder)["network_factory_kwargs"]
+    assert saved["per_axis_policy"] is True and saved["min_std"] == 0.2
+    far_below = jnp.full((1, 6), -30.0)  # raw scale logits where only the std's floor is left
+    scale = checkpoint.load(folder).networks.parametric_action_distribution.create_dist(far_below).scale
+    np.testing.assert_allclose(scale, 0.2, rtol=1e-6)
     policy = checkpoint.load_policy(folder)
     obs = jax.random.normal(jax.random.PRNGKey(7), (16, 6))
     act = jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])
