@@ -102,29 +102,28 @@ class PPONetworkConfig(NetworkConfig):
     distribution: str = setting("tanh_normal", "policy action distribution", choices=DISTRIBUTIONS)
     init_noise_std: float = setting(0.3, "initial std of the policy's Gaussian (distribution normal only)")
     policy_output_init_scale: float = setting(
-        1.0, "factor on the policy's output-layer weights at initialisation (small: actions start near zero)"
+        0.01, "factor on the policy's output-layer weights at initialisation (small: actions start near zero; brax: 1)"
     )
     policy_min_std: float = setting(
-        BRAX_MIN_STD, "floor of the tanh-normal policy's std before the squash (distribution tanh_normal only)"
+        0.5,
+        f"floor of the tanh-normal policy's std before the squash (brax: {BRAX_MIN_STD:g}; the normal distribution's "
+        "std has none)",
     )
 
     def validate(self) -> None:
-        """Raises ValueError as `NetworkConfig.validate`, or for an initial std or output scale that is not positive."""
+        """Raises ValueError as `NetworkConfig.validate`, or for an initial std, output scale or std floor that is not
+        positive and finite."""
         super().validate()
         for name in ("init_noise_std", "policy_output_init_scale", "policy_min_std"):
             value = getattr(self, name)
             if not 0 < value < float("inf"):
                 raise ValueError(f"{name} must be positive and finite; got {value}")
-        if self.distribution == "normal" and self.policy_min_std != BRAX_MIN_STD:
-            raise ValueError(
-                f"policy_min_std applies to distribution tanh_normal only; got {self.policy_min_std} with normal"
-            )
 
     def _extra_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {"distribution_type": self.distribution}
         if self.policy_output_init_scale != 1.0:
             kwargs["output_init_scale"] = self.policy_output_init_scale
-        if self.policy_min_std != BRAX_MIN_STD:
+        if self.distribution == "tanh_normal" and self.policy_min_std != BRAX_MIN_STD:
             kwargs["min_std"] = self.policy_min_std
         if self.distribution == "normal":  # a state-independent log-std parameter; the env clips to [-1, 1]
             kwargs.update(noise_std_type="log", init_noise_std=self.init_noise_std)

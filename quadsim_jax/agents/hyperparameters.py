@@ -168,7 +168,7 @@ class PPOConfig(TrainerConfig):
         "NONE", "ADAPTIVE_KL: brax adapts the lr toward desired_kl", choices=LR_SCHEDULES
     )
     normalizer_freeze_after: float = setting(
-        1.0, "share of the run's env steps after which the observation normaliser stops learning (1: never frozen)"
+        0.2, "share of the run's env steps after which the observation normaliser stops learning (1: never, as brax)"
     )
     target_kl: float = setting(
         0.0,

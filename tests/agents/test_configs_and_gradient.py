@@ -64,7 +64,6 @@ def test_configs_refuse_bad_fields_by_name(config, field):
         (PPONetworkConfig(policy_output_init_scale=float("inf")), "policy_output_init_scale must be positive"),
         (PPONetworkConfig(init_noise_std=-0.3), "init_noise_std must be positive"),
         (PPONetworkConfig(policy_min_std=0.0), "policy_min_std must be positive"),
-        (PPONetworkConfig(policy_min_std=0.1, distribution="normal"), "policy_min_std applies to distribution tanh"),
     ],
 )
 def test_network_configs_refuse_bad_fields_by_name(network, field):

@@ -8,7 +8,7 @@ from brax.training.acme import running_statistics, specs  # noqa: E402
 
 from quadsim_jax.agents import checkpoint, networks
 from quadsim_jax.agents.checkpoint import AgentParams
-from quadsim_jax.agents.configs import RunConfig
+from quadsim_jax.agents.configs import PPONetworkConfig, RunConfig
 
 SMALL = {"policy_hidden_layer_sizes": (16, 16), "value_hidden_layer_sizes": (8,)}
 OPTIONS = [
@@ -110,6 +110,9 @@ def test_min_std_floors_the_policy_std_and_leaves_the_mean_action():
         np.testing.assert_allclose(mode, np.tanh(raw[:, :3]), rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="min_std floors the tanh_normal"):
         networks.make_ppo_networks(6, 3, min_std=0.2, distribution_type="normal")
+    # The config's floor goes to the tanh-normal only: the normal distribution's learned log-std has none.
+    assert networks.factory_kwargs(PPONetworkConfig(policy_min_std=0.2))["min_std"] == 0.2
+    assert "min_std" not in networks.factory_kwargs(PPONetworkConfig(policy_min_std=0.2, distribution="normal"))
 
 
 def test_invalid_per_axis_settings_raise():

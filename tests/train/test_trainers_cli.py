@@ -23,6 +23,9 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["--num-envs", "32", "--num-evals", "2"]
 
 
+PAPER_PPO_REWARD = -1.340  # the paper's Table 3, PPO's total reward on its test
+
+
 def _paper_reward(out: pathlib.Path) -> float:
     metrics = json.loads((out / "metrics.json").read_text())
     return metrics["paper_test"]["linear-deterministic"]["summary"]["total_reward"]["mean"]
@@ -55,8 +58,10 @@ def _random_policy_reward() -> float:
 
 @pytest.mark.slow
 def test_short_ppo_run_learns(tmp_path):
-    """300 k steps of PPO (brax rounds up to 409 600) must at least halve the cost of doing nothing and beat
-    random actions by as much (the default scored -4.39 and -5.26 there, seeds 0 and 1).
+    """300 k steps of PPO (brax rounds up to 409 600) must at least halve the cost of doing nothing, beat random
+    actions by as much and beat the paper's PPO (Table 3: -1.340, after 2 M steps). The defaults scored -0.936 and
+    -0.938 there, seeds 0 and 1 (jax 0.12.1; -0.937 and -0.939 on jax 0.9.2; the test runs seed 0);
+    brax's initialisation, std floor and normaliser, the defaults until 2026-12-23, scored -4.39 and -5.26.
 
     Doing nothing costs about -16.4 on the paper's test (closed form); random actions do no better. A
     controller that reaches the reference in about a second (the yaw axis needs ~0.7 s at full torque) scores
@@ -67,7 +72,7 @@ def test_short_ppo_run_learns(tmp_path):
     out = tmp_path / "run"
     assert trainers.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
     learned = _paper_reward(out)
-    assert learned > 0.5 * zero and learned > 0.5 * random, (learned, zero, random)
+    assert learned > 0.5 * zero and learned > 0.5 * random and learned > PAPER_PPO_REWARD, (learned, zero, random)
 
 
 def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
