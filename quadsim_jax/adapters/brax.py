@@ -202,7 +202,8 @@ def training_kwargs(algo: str, **overrides: Any) -> dict[str, Any]:
 
     The environment is `python -m train <algo>`'s training env, `wrap_env_fn` is `wrap_for_training` (auto-reset
     into new episodes), the evaluation env is the validation battery's (random references and attitudes), and
-    `network_factory` builds the odd, per-axis policy (and SAC's per-axis critic) of `quadsim_jax.agents.networks`.
+    `network_factory` builds the odd, per-axis policy (and SAC's per-axis critic) of `quadsim_jax.agents.networks`,
+    PPO's with its initial output scale and std floor (brax's trainer cannot freeze its normaliser).
     The settings are `PPOConfig` / `SACConfig`'s defaults under brax's names (brax's SAC fixes its temperature's
     rate and target entropy itself, to the same values); `overrides` replace any keyword (`seed`, `num_timesteps`).
     """
