@@ -17,13 +17,10 @@ from PIL import Image
 from quadsim_jax import make_paper_eval, make_params, rollout, stateless
 from quadsim_jax.agents import checkpoint, ppo
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
-from train import flags, trainers
+from train import flags, study_report, trainers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["--num-envs", "32", "--num-evals", "2"]
-
-
-PAPER_PPO_REWARD = -1.340  # the paper's Table 3, PPO's total reward on its test
 
 
 def _paper_reward(out: pathlib.Path) -> float:
@@ -71,8 +68,8 @@ def test_short_ppo_run_learns(tmp_path):
     assert zero == pytest.approx(-16.4, abs=0.1)
     out = tmp_path / "run"
     assert trainers.main("ppo", ["--num-timesteps", "300000", "--num-evals", "2", "--out", str(out)]) == 0
-    learned = _paper_reward(out)
-    assert learned > 0.5 * zero and learned > 0.5 * random and learned > PAPER_PPO_REWARD, (learned, zero, random)
+    learned, paper_ppo = _paper_reward(out), study_report.PAPER_TABLE3["PPO"][-1]  # its total reward, -1.340
+    assert learned > 0.5 * zero and learned > 0.5 * random and learned > paper_ppo, (learned, zero, random)
 
 
 def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
