@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from quadsim_jax.evaluation import statistics
+from train.tensorboard import EventWriter
 
 BASE_COLUMNS = ("agent", "seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
 
@@ -34,10 +35,7 @@ class RunLog:
         self._writers: dict[tuple[str, int], Any] = {}
         self.path = None if out is None else out / "training_log.csv"
         if out is not None:
-            from tensorboardX import SummaryWriter
-
             self._board = out / "tensorboard"
-            self._writer_type = SummaryWriter
 
     def add(self, seed: int, entry: dict[str, Any], agent: str = "") -> None:
         """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*);
@@ -60,7 +58,7 @@ class RunLog:
         writer = self._writers.get((agent, seed))
         if writer is None:
             folder = self._board / agent / f"seed{seed}" if agent else self._board / f"seed{seed}"
-            writer = self._writers[agent, seed] = self._writer_type(str(folder))
+            writer = self._writers[agent, seed] = EventWriter(folder)
         for name, value in row.items():
             if name not in ("agent", "seed", "env_steps") and math.isfinite(value):
                 writer.add_scalar(name.replace("training/", "train/"), value, row["env_steps"])
