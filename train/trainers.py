@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import hashlib
 import math
 import pathlib
 import shutil
 import time
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
@@ -145,6 +147,7 @@ def train_and_evaluate(
     )
     print("compiling (the first eval and the training step take a while on CPU)...", flush=True)
     clock = time.perf_counter()
+    compiled_test = _compile_paper_test(config, len(seeds)) if paper_test and distributed.is_main() else None
     trained = train_seeds(config, seeds, out, initial)
     phases = {"training": time.perf_counter() - clock}
     if trained is None:
@@ -185,7 +188,8 @@ def train_and_evaluate(
     if paper_test:
         clock = time.perf_counter()
         paths = {kind: [out / folder for folder in folders[kind]] for kind in folders}
-        results = evaluate_checkpoints(algo, paths, config.run.eval_episodes, out)
+        policy_of = compiled_test.result() if compiled_test is not None else None
+        results = evaluate_checkpoints(algo, paths, config.run.eval_episodes, out, policy_of)
         phases["paper_test"] = time.perf_counter() - clock
         summary["paper_test"] = _summaries(results["final"]["paper"])
         if "best" in results:
@@ -199,6 +203,21 @@ def train_and_evaluate(
     write_json(out / "metrics.json", summary)
     shutil.rmtree(out / SNAPSHOTS, ignore_errors=True)
     return summary
+
+
+def _compile_paper_test(config: RunConfig, seeds: int) -> concurrent.futures.Future:
+    """The paper's test compiled in a thread while training compiles and runs, for the final and best checkpoints
+    of `seeds` seeds of `config`: a future of the `policy_of` whose programs `evaluate_population` then keeps."""
+
+    def compile_test():
+        policy_of, params = checkpoint.population_like(config, 2 * seeds)
+        evaluation.evaluate_population(policy_of, params, timing_repeats=1)
+        return policy_of
+
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="paper-test")
+    future = pool.submit(compile_test)
+    pool.shutdown(wait=False)  # the thread ends with its task
+    return future
 
 
 def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) -> None:
@@ -221,9 +240,12 @@ def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
     evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif", caption=caption)
 
 
-def evaluate_checkpoints(algo: str, folders: dict[str, list], eval_episodes: int, out: pathlib.Path):
+def evaluate_checkpoints(
+    algo: str, folders: dict[str, list], eval_episodes: int, out: pathlib.Path, policy_of: Callable | None = None
+):
     """The paper's test for every seed's checkpoint of each kind ("final", "best"), all in one program per variant,
-    and the robust test of `eval_episodes` episodes (if any) for the final ones; tables and printout."""
+    and the robust test of `eval_episodes` episodes (if any) for the final ones; tables and printout. `policy_of`
+    (`checkpoint.population_like`'s, of the checkpoints' run config) runs the programs compiled for it."""
     kinds = [kind for kind in folders if folders[kind]]
     count = {kind: len(folders[kind]) for kind in kinds}
     seeds = max(count.values())
@@ -231,7 +253,8 @@ def evaluate_checkpoints(algo: str, folders: dict[str, list], eval_episodes: int
         f"evaluating the {' and '.join(kinds)} policies of {seeds} seed(s) on the paper's test, 4 variants...",
         flush=True,
     )
-    policy_of, params = checkpoint.load_population([path for kind in kinds for path in folders[kind]])
+    loaded_policy_of, params = checkpoint.load_population([path for kind in kinds for path in folders[kind]])
+    policy_of = loaded_policy_of if policy_of is None else policy_of
     members = evaluation.members(evaluation.evaluate_population(policy_of, params))
     label = {kind: f"{algo.upper()} {kind}" + (f" ({n} seeds)" if n > 1 else "") for kind, n in count.items()}
     results = {}

@@ -31,6 +31,7 @@ from quadsim_jax.rollout import Policy, from_inference
 
 # isort: split
 from brax.training import checkpoint as _brax_checkpoint
+from brax.training.acme import running_statistics, specs
 from brax.training.agents.sac import networks as _sac_networks
 
 CONFIG_FILE = "network_config.json"
@@ -87,9 +88,8 @@ def config_network_factory(config: RunConfig) -> Callable[..., Any]:
     return network_factory(config.algo, **network_lib.factory_kwargs(config.network))
 
 
-def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: RunConfig) -> pathlib.Path:
-    """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>` (whole
-    or not at all: built under a temporary name, then renamed over any folder of that step); returns that folder."""
+def _network_config(config: RunConfig) -> Any:
+    """brax's network config of `config`'s networks, as `save` stores it beside their params."""
     network = _brax_checkpoint.network_config(
         observation_size=OBS_SIZE,
         action_size=ACTION_SIZE,
@@ -97,7 +97,13 @@ def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: 
         network_factory=config_network_factory(config),
     )
     network.algo = config.algo
-    _brax_compat.drop_unset_kwargs(network)
+    return _brax_compat.drop_unset_kwargs(network)
+
+
+def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: RunConfig) -> pathlib.Path:
+    """Writes `params` and the networks and run config they were trained with to `directory/<step:012d>` (whole
+    or not at all: built under a temporary name, then renamed over any folder of that step); returns that folder."""
+    network = _network_config(config)
     stored = jax.tree.map(jax.device_get, AgentParams(*params).stored())
     directory = pathlib.Path(directory).absolute()
     folder = directory / f"{step:012d}"
@@ -278,6 +284,21 @@ def load_population(paths, deterministic: bool = True) -> tuple[Callable[[AgentP
     policies = [AgentParams(c.params.normalizer, c.params.policy) for c in loaded]
     params = jax.tree.map(lambda *leaves: np.stack(leaves), *policies)
     return functools.partial(make_policy, algo, networks, deterministic=deterministic), params
+
+
+def population_like(config: RunConfig, members: int, deterministic: bool = True):
+    """`load_population`'s `(policy_of, params)` for `members` checkpoints of `config`'s networks, before any
+    exists: their initial params, as the checkpoints' arrays (floats float32, brax's step count uint32 halves).
+    Evaluating these compiles the programs that the trained checkpoints then run, if given the same `policy_of`
+    (`quadsim_jax.evaluation.evaluate_population` keeps the programs of each)."""
+    networks = _brax_checkpoint.get_network(_network_config(config), network_factory(config.algo))
+    normalizer = running_statistics.init_state(specs.Array((OBS_SIZE,), np.float32))
+    one = AgentParams(normalizer, networks.policy_network.init(jax.random.PRNGKey(0)))
+    stored = jax.tree.map(
+        lambda x: np.asarray(x, np.float32 if np.issubdtype(np.asarray(x).dtype, np.floating) else np.uint32), one
+    )
+    params = jax.tree.map(lambda leaf: np.stack([leaf] * members), stored)
+    return functools.partial(make_policy, config.algo, networks, deterministic=deterministic), params
 
 
 def _check_algo(algo: str) -> None:

@@ -15,6 +15,7 @@ excluded), the median over `timing_repeats` calls.
 
 from __future__ import annotations
 
+import collections
 import functools
 import statistics
 import time
@@ -110,10 +111,13 @@ def evaluate_population(
 ) -> dict[str, EvalResult]:
     """`evaluate` for each member `policy_of(p)` of `params` (leaves stacked on axis 0); metrics (members,).
 
-    Every member runs the same episode; computation time is the batch's wall time divided by the members.
+    Every member runs the same episode; computation time is the batch's wall time divided by the members. The
+    programs of the same `policy_of` object are kept (`KEPT_POPULATIONS`): a call with params of the same shapes,
+    such as one made in a thread while those params train, compiles them for the calls after it.
     """
     envs = paper_envs(variants, **(env_kwargs or {}))
-    return _run(envs, key, _population(policy_of, num_steps), timing_repeats, params=params)
+    programs = _kept_programs("paper", policy_of, tuple(envs), num_steps, env_kwargs)
+    return _run(envs, key, _population(policy_of, num_steps), timing_repeats, params=params, programs=programs)
 
 
 def evaluate_robust_population(
@@ -131,7 +135,8 @@ def evaluate_robust_population(
     divided by members x episodes.
     """
     envs = robust_envs(variants, **(env_kwargs or {}))
-    return _run(envs, key, _population(policy_of, num_steps), 1, _checked(num_episodes), params)
+    programs = _kept_programs(f"robust {_checked(num_episodes)}", policy_of, tuple(envs), num_steps, env_kwargs)
+    return _run(envs, key, _population(policy_of, num_steps), 1, num_episodes, params, programs=programs)
 
 
 def members(results: dict[str, EvalResult]) -> list[dict[str, EvalResult]]:
@@ -180,23 +185,53 @@ def _population(policy_of: Callable[[Any], Policy], num_steps: int | None) -> Ca
     return lambda env: lambda params, key: rollout(env, policy_of(params), key, num_steps)[0]
 
 
-def _run(envs, key, episode_on, timing_repeats, num_episodes=None, params=None, progress=None) -> dict[str, EvalResult]:
+def _run(
+    envs, key, episode_on, timing_repeats, num_episodes=None, params=None, progress=None, programs=None
+) -> dict[str, EvalResult]:
     """Per variant, `episode_on(env)` jitted: over `num_episodes` keys and the members of `params` where given
-    (vmapped); computation time per episode of each member; `progress(variant)` before each."""
+    (vmapped); computation time per episode of each member; `progress(variant)` before each. `programs` (a dict)
+    keeps each variant's jitted program, and one it holds already is run."""
     key = jax.random.PRNGKey(0) if key is None else key
+    programs = {} if programs is None else programs
     results = {}
     for name, variant_key in zip(envs, jax.random.split(key, len(envs))):
         if progress is not None:
             progress(name)
-        run, per = episode_on(envs[name]), 1
+        per = 1
         if num_episodes is not None:
-            run, per = jax.vmap(run, in_axes=(None, 0)), num_episodes
-            variant_key = jax.random.split(variant_key, num_episodes)
+            per, variant_key = num_episodes, jax.random.split(variant_key, num_episodes)
         if params is not None:
-            run, per = jax.vmap(run, in_axes=(0, None)), per * _population_size(params)
-        trajectory, seconds = _timed(functools.partial(jax.jit(run), params), variant_key, timing_repeats)
+            per *= _population_size(params)
+        if name not in programs:
+            run = episode_on(envs[name])
+            if num_episodes is not None:
+                run = jax.vmap(run, in_axes=(None, 0))
+            if params is not None:
+                run = jax.vmap(run, in_axes=(0, None))
+            programs[name] = jax.jit(run)
+        trajectory, seconds = _timed(functools.partial(programs[name], params), variant_key, timing_repeats)
         results[name] = _result(trajectory, seconds / per)
     return results
+
+
+KEPT_POPULATIONS = 4  # the populations whose compiled programs a process keeps (a run's checkpoints, a study's agents)
+_kept: collections.OrderedDict[tuple, dict[str, Callable]] = collections.OrderedDict()
+
+
+def _kept_programs(test: str, policy_of, variants: tuple, num_steps, env_kwargs) -> dict[str, Callable] | None:
+    """The jitted programs of the last `KEPT_POPULATIONS` population evaluations, for this `test` of this very
+    `policy_of` with these settings, to reuse and fill: evaluating params of the same shapes again compiles
+    nothing. None where an env keyword cannot be hashed."""
+    key = (test, policy_of, variants, num_steps, tuple(sorted((env_kwargs or {}).items())))
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    programs = _kept.pop(key, {})
+    _kept[key] = programs
+    while len(_kept) > KEPT_POPULATIONS:
+        _kept.popitem(last=False)
+    return programs
 
 
 def _timed(fn, arg, repeats):

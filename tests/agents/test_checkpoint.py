@@ -23,9 +23,10 @@ CONFIGS = {
 }
 
 
-def _params(algo, key):
-    """Random networks and a normaliser fitted to shifted, scaled data (so normalisation matters)."""
-    kwargs = networks.factory_kwargs(CONFIGS[algo].network)
+def _params(algo, key, config=None):
+    """Random networks (of `config`, default `CONFIGS[algo]`) and a normaliser fitted to shifted, scaled data (so
+    normalisation matters)."""
+    kwargs = networks.factory_kwargs((config or CONFIGS[algo]).network)
     factory = checkpoint.network_factory(algo, **kwargs)
     networks_ = factory(6, 3, preprocess_observations_fn=running_statistics.normalize)
     k_pol, k_val, k_data = jax.random.split(key, 3)
@@ -196,3 +197,28 @@ def test_a_population_stacks_the_seeds_and_acts_like_each_checkpoint(tmp_path):
     odd = checkpoint.save(tmp_path / "apg", 5, other, CONFIGS["apg"])
     with pytest.raises(ValueError, match="share one network config"):
         checkpoint.load_population([folders[0], odd])
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "apg"])
+def test_population_like_is_what_the_saved_checkpoints_load_as(tmp_path, algo):
+    """The params and policy `population_like` builds before training (to compile the paper's test) have the tree
+    of the saved checkpoints, and its policy acts as theirs on their params (`test_trainers_cli` checks the arrays'
+    dtypes against a trained run's)."""
+    config = RunConfig.default(algo)
+    folders = [
+        checkpoint.save(tmp_path / f"seed{seed}", 5, _params(algo, jax.random.PRNGKey(seed), config)[1], config)
+        for seed in range(2)
+    ]
+    loaded_policy_of, loaded = checkpoint.load_population(folders)
+    policy_of, like = checkpoint.population_like(config, 2)
+    assert jax.tree.structure(like) == jax.tree.structure(loaded)
+    assert [np.shape(x) for x in jax.tree.leaves(like)] == [np.shape(x) for x in jax.tree.leaves(loaded)]
+    obs = 3.0 + 2.0 * jax.random.normal(jax.random.PRNGKey(4), (16, 6))
+
+    def actions(make, row):
+        policy = make(row)
+        return jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])(obs)
+
+    for row in range(2):
+        params = jax.tree.map(lambda x, i=row: x[i], loaded)
+        np.testing.assert_array_equal(actions(policy_of, params), actions(loaded_policy_of, params))

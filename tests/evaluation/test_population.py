@@ -48,3 +48,31 @@ def test_robust_members_share_their_episodes():
 def test_unstacked_params_are_refused():
     with pytest.raises(ValueError, match="stacked"):
         evaluation.evaluate_population(_linear, {"a": jnp.zeros((2, 3, 6)), "b": jnp.zeros((3, 3, 6))})
+
+
+def test_params_of_the_same_shapes_run_the_kept_programs():
+    """A population evaluated again with the same `policy_of` (as the trainers do after compiling the paper's test
+    during training) is not traced again, and gives its own params' episodes."""
+    traces = []
+
+    def policy_of(gain):
+        traces.append(gain.shape)
+        return _linear(gain)
+
+    variants = ("linear-deterministic",)
+    evaluation.evaluate_population(
+        policy_of, jnp.stack([jnp.zeros((3, 6)), PD]), variants=variants, env_kwargs=SHORT, timing_repeats=1
+    )
+    traced = len(traces)
+    again = evaluation.evaluate_population(
+        policy_of, jnp.stack([PD, 2.0 * PD]), variants=variants, env_kwargs=SHORT, timing_repeats=1
+    )
+    assert len(traces) == traced
+    alone = evaluation.evaluate(_linear(2.0 * PD), variants=variants, env_kwargs=SHORT, timing_repeats=1)
+    np.testing.assert_allclose(
+        evaluation.members(again)[1][variants[0]].metrics["total_reward"],
+        alone[variants[0]].metrics["total_reward"],
+        rtol=1e-5,
+    )
+    evaluation.evaluate_population(policy_of, jnp.stack([PD] * 3), variants=variants, env_kwargs=SHORT)
+    assert len(traces) > traced  # other shapes: a program of their own

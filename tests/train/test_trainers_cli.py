@@ -107,6 +107,14 @@ def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
     assert Image.open(out / "attitude.gif").n_frames >= 10
     assert metrics["best_checkpoints"] and "paper_test_best" in metrics
     assert checkpoint.resolve(out).parent.name == "final"  # a run folder resolves to its final checkpoint
+    # The params the paper's test was compiled for during training are those the checkpoints load as.
+    folders = [out / path for path in metrics["checkpoints"] + metrics["best_checkpoints"]]
+    _, like = checkpoint.population_like(RunConfig.from_dict(config), len(folders))
+    _, loaded = checkpoint.load_population(folders)
+    assert jax.tree.structure(like) == jax.tree.structure(loaded)
+    assert [(np.shape(x), x.dtype) for x in jax.tree.leaves(like)] == [
+        (np.shape(x), x.dtype) for x in jax.tree.leaves(loaded)
+    ]
 
 
 def _scalar_tags(path: pathlib.Path) -> set[str]:
