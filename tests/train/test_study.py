@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax import make_paper_eval, rollout
+from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.controllers import lqr
 from tests import paper_reference as ref
 from train import study, study_report
@@ -81,8 +82,9 @@ def test_tiny_two_scenario_study_trains_and_evaluates_each_on_its_own_env(tmp_pa
     assert lag["settings"] == {"actuator_tau": 0.03} and lag["structured_controllers"] == []
     assert set(lag["agents"]) == {"ppo", "LQR"}
     trained = json.loads((out / "scenarios" / "lag" / "ppo" / "config.json").read_text())
-    assert trained["env_params"] == {"actuator_tau": 0.03} and trained["env"]["nonlinear"]
-    assert json.loads((out / "ppo" / "config.json").read_text())["env_params"] == {}
+    cost = RunConfig.default("ppo").to_dict()["env_params"]  # PPO's training cost, kept in every scenario
+    assert trained["env_params"] == {**cost, "actuator_tau": 0.03} and trained["env"]["nonlinear"]
+    assert json.loads((out / "ppo" / "config.json").read_text())["env_params"] == cost
     # LQR designed on the nominal model, run on the lagged plant: the same episode by hand.
     plant = make_paper_eval(nonlinear=True, actuator_tau=0.03)
     by_hand = float(rollout(plant, lqr(make_paper_eval(nonlinear=True)), jax.random.PRNGKey(0))[0].reward.sum())
