@@ -15,12 +15,8 @@ def test_crc32c_matches_the_standard_check_value():
 
 
 def _records(data: bytes) -> list[bytes]:
-    """The payloads of a TFRecord file, each frame's checksums verified with tensorboardX's CRC-32C."""
-    from tensorboardX.crc32c import crc32c
-
-    def masked(payload: bytes) -> int:
-        crc = crc32c(payload)
-        return (((crc >> 15) | (crc << 17)) + 0xA282EAD8) & 0xFFFFFFFF
+    """The payloads of a TFRecord file, each frame's checksums verified with tensorboardX's masked CRC-32C."""
+    from tensorboardX.record_writer import masked_crc32c as masked
 
     out, offset = [], 0
     while offset < len(data):
