@@ -32,6 +32,8 @@ from train.cli import (
 )
 from train.run_log import Progress, RunLog, consecutive
 
+VALIDATION_CURVE_LABEL = "validation reward\n({episodes} episodes, mean ± 95 % CI)"  # the training curve's y-axis
+
 TRAINERS = {"ppo": ppo, "sac": sac, "apg": apg}
 
 
@@ -223,7 +225,7 @@ def _compile_paper_test(config: RunConfig, seeds: int) -> concurrent.futures.Fut
 def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) -> None:
     """The validation reward of every seed over training."""
     labels = [f"seed {seed}" for seed in seeds]
-    ylabel = f"validation reward ({episodes} episodes, mean ± 95 % CI)"
+    ylabel = VALIDATION_CURVE_LABEL.format(episodes=episodes)
     curve = evaluation.training_curve_figure([run.history for run in runs], labels, f"{algo.upper()} training", ylabel)
     figures.save(curve, out / "training_curve.png")
 

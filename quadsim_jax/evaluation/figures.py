@@ -29,6 +29,14 @@ def save(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> str:
     return path
 
 
+def _figure(width: float, height: float, left: float, right: float, bottom: float, top: float) -> Figure:
+    """A `width` x `height` inch figure whose subplots keep fixed margins, in inches (constrained layout measures
+    every text at each save: a third of a figure's time)."""
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height)
+    return fig
+
+
 def _style(index: int) -> dict:
     return {"color": f"C{index % 10}", "linestyle": LINE_STYLES[index % len(LINE_STYLES)], "lw": 1.3}
 
@@ -63,8 +71,8 @@ def _draw(ax, time, values, end, **style) -> None:
 
 def step_response_figure(trajectories: dict[str, Trajectory], title: str) -> Figure:
     """One variant's episodes: rows phi, theta, psi; columns angle (with reference and 2 % band), rate, torque."""
-    fig = Figure(figsize=(13, 8), layout="constrained")
-    axes = fig.subplots(3, 3, sharex=True)
+    fig = _figure(13, 8, left=0.75, right=0.15, bottom=0.55, top=0.5)
+    axes = fig.subplots(3, 3, sharex=True, gridspec_kw={"wspace": 0.25, "hspace": 0.1})
     for index, (label, trajectory) in enumerate(trajectories.items()):
         traj = _episode(trajectory)
         end = _end(traj)
@@ -100,8 +108,8 @@ def response_figure(
     if axis % 2:
         raise ValueError(f"axis must be an angle entry (0, 2 or 4); got {axis}")
     variants = list(dict.fromkeys(v for per_policy in trajectories.values() for v in per_policy))
-    fig = Figure(figsize=(11, 2.6 * len(variants) + 0.6), layout="constrained")
-    axes = fig.subplots(len(variants), 2, squeeze=False, sharex=True)
+    fig = _figure(11, 2.6 * len(variants) + 0.6, left=0.75, right=0.15, bottom=0.55, top=0.65)
+    axes = fig.subplots(len(variants), 2, squeeze=False, sharex=True, gridspec_kw={"wspace": 0.2, "hspace": 0.3})
     batched = False
     for row, variant in enumerate(variants):
         reference_drawn = False
@@ -178,7 +186,7 @@ def training_curve_figure(
     The y-range covers the evaluations after the first; the first (of a still untrained policy) is left off the
     scale, with a note, where it lies more than that range's height beyond it.
     """
-    fig = Figure(figsize=(7, 4), layout="constrained")
+    fig = _figure(7, 4, left=1.1, right=0.15, bottom=0.55, top=0.35)
     ax = fig.subplots()
     curves = [_curve(history) for history in histories]
     for index, (label, (steps, mean, half)) in enumerate(zip(labels, curves)):

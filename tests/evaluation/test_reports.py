@@ -6,12 +6,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 from PIL import Image
 
 from quadsim_jax import evaluation
 from quadsim_jax.evaluation import metrics
 from tests.evaluation.synthetic import DT, synthetic
+from train.trainers import VALIDATION_CURVE_LABEL
 
 
 def _result(trajectory):
@@ -89,6 +92,34 @@ def test_response_figure_styles_and_test_title(results):
     assert lines["lag"].get_linestyle() != lines["runaway"].get_linestyle()
     assert lines["lag"].get_color() != lines["runaway"].get_color()
     assert any(line.get_marker() == "x" for line in fig.axes[0].get_lines())
+
+
+def _figures(results):
+    yield evaluation.step_response_figure(
+        {name: per["linear-deterministic"].trajectory for name, per in results.items()}, "a step response"
+    )
+    yield evaluation.response_figure({name: {v: r.trajectory for v, r in per.items()} for name, per in results.items()})
+    histories = [_history([-100.0, -2.3, -1.5, -0.96], [float("nan"), 0.1, 0.1, 0.05])]
+    yield evaluation.training_curve_figure(histories, ["seed 0"], "PPO", VALIDATION_CURVE_LABEL.format(episodes=32))
+
+
+def test_every_text_of_the_figures_lies_inside_them_and_clear_of_the_other_axes(results):
+    for fig in _figures(results):
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        boxes = [(text.get_text(), text, None) for text in fig.texts]  # the suptitle
+        for ax in fig.axes:
+            boxes += [(f"{ax.get_title()!r}'s axis", axis, ax) for axis in (ax.xaxis, ax.yaxis)]
+            boxes += [(f"title {ax.get_title()!r}", ax.title, ax)] if ax.get_title() else []
+        assert len(boxes) > 2 * len(fig.axes)
+        for name, part, owner in boxes:
+            box = part.get_tightbbox(renderer) if not isinstance(part, Text) else part.get_window_extent(renderer)
+            if box is None:  # an axis drawing nothing
+                continue
+            inside = fig.bbox.x0 - 1 <= box.x0 and box.x1 <= fig.bbox.x1 + 1
+            assert inside and fig.bbox.y0 - 1 <= box.y0 and box.y1 <= fig.bbox.y1 + 1, name
+            assert not any(box.overlaps(ax.bbox) for ax in fig.axes if ax is not owner), name
 
 
 def _history(means, halves):
