@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from quadsim_jax import evaluation
+from quadsim_jax import evaluation, render
 from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac, snapshot
 from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import SECTIONS, RunConfig
@@ -231,15 +231,21 @@ def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) ->
 
 
 def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
-    """The three-axis step response, Figure 2 and the attitude animation of the final policies."""
+    """The attitude animation, the three-axis step response and Figure 2 of the final policies; the GIF is encoded
+    in a thread while matplotlib draws the figures."""
     variant = "nonlinear-deterministic"
-    title = f"{algo.upper()} (final), the paper's step test, {variant}"
-    responses = {f"{algo.upper()} seed {seed}": r[variant].trajectory for seed, r in zip(seeds, per_seed)}
-    figures.save(evaluation.step_response_figure(responses, title), out / "step_response.png")
-    per_variant = {f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)}
-    evaluation.plot_responses(per_variant, str(out / "figure2.png"))
     caption = f"{algo.upper()} seed {seeds[0]} (final), paper's test, {variant}"
-    evaluation.attitude_gif(paper[variant].trajectory, out / "attitude.gif", caption=caption)
+    frames, fps = evaluation.attitude_frames(paper[variant].trajectory, caption=caption)
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="gif") as pool:
+        gif = pool.submit(render.save_gif, frames, out / "attitude.gif", fps)
+        title = f"{algo.upper()} (final), the paper's step test, {variant}"
+        responses = {f"{algo.upper()} seed {seed}": r[variant].trajectory for seed, r in zip(seeds, per_seed)}
+        figures.save(evaluation.step_response_figure(responses, title), out / "step_response.png")
+        per_variant = {
+            f"{algo.upper()} seed {seed}": {v: r[v].trajectory for v in r} for seed, r in zip(seeds, per_seed)
+        }
+        evaluation.plot_responses(per_variant, str(out / "figure2.png"))
+        gif.result()
 
 
 def evaluate_checkpoints(

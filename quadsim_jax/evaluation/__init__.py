@@ -1,6 +1,7 @@
 """Evaluation: the paper's step test and its robust battery, tables and figures."""
 
 from quadsim_jax.evaluation.figures import (
+    attitude_frames,
     attitude_gif,
     plot_responses,
     response_figure,
@@ -27,6 +28,7 @@ __all__ = [
     "FLAGS",
     "EvalResult",
     "PolicyLike",
+    "attitude_frames",
     "attitude_gif",
     "evaluate",
     "evaluate_population",

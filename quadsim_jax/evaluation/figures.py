@@ -218,15 +218,10 @@ def training_curve_figure(
     return fig
 
 
-def attitude_gif(
-    trajectory: Trajectory, path: str | os.PathLike, fps: float | None = None, stride: int = 5, caption: str = ""
-) -> str:
-    """Episode 0 of `trajectory` (up to its first termination) as an animated GIF at `path`; returns the path.
-
-    `fps` defaults to real time: 1 / (stride * dt); `caption` (which policy, which variant) is written at the foot
-    of every frame.
-    """
-    from quadsim_jax.render import AttitudeRenderer, render_trajectory, save_gif
+def attitude_frames(trajectory: Trajectory, stride: int = 5, caption: str = "") -> tuple[np.ndarray, float]:
+    """Episode 0 of `trajectory` (up to its first termination) as (N, H, W, 3) uint8 frames, every `stride`-th
+    step, and the frame rate that plays them in real time; `caption` is written at the foot of every frame."""
+    from quadsim_jax.render import AttitudeRenderer, render_trajectory
 
     traj = _episode(trajectory)
     end = _end(traj)
@@ -234,13 +229,21 @@ def attitude_gif(
     finite = np.all(np.isfinite(traj.x[:stop]), axis=1)
     if not finite.all():
         stop = max(1, int(np.argmin(finite)))
-    if fps is None:
-        fps = 1.0 / (int(stride) * float(traj.time[1] - traj.time[0]))
     renderer = AttitudeRenderer(caption=caption)
     frames = render_trajectory(
         traj.x[:stop], traj.reference[:stop], traj.time[:stop], traj.torque[: stop - 1], stride, renderer
     )
+    return frames, 1.0 / (int(stride) * float(traj.time[1] - traj.time[0]))
+
+
+def attitude_gif(
+    trajectory: Trajectory, path: str | os.PathLike, fps: float | None = None, stride: int = 5, caption: str = ""
+) -> str:
+    """`attitude_frames` as an animated GIF at `path`, at `fps` (default: real time); returns the path."""
+    from quadsim_jax.render import save_gif
+
+    frames, real_time = attitude_frames(trajectory, stride, caption)
     path = os.fspath(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    save_gif(frames, path, fps)
+    save_gif(frames, path, real_time if fps is None else fps)
     return path
