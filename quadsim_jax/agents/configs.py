@@ -136,7 +136,11 @@ class SACNetworkConfig(NetworkConfig):
 
     LAYERS: ClassVar[tuple[str, ...]] = ("hidden_layer_sizes",)
 
-    activation: str = setting("relu", "hidden-layer activation", choices=ACTIVATIONS)
+    activation: str = setting(
+        "swish",
+        "hidden-layer activation (relu's flat pieces left some policies without torque near zero error)",
+        choices=ACTIVATIONS,
+    )
     hidden_layer_sizes: tuple[int, ...] = setting(
         (32, 32), "policy and Q MLP hidden sizes (per axis: laws of two errors and an action)"
     )
@@ -196,12 +200,13 @@ TRAIN_ENVS: dict[str, EnvConfig] = {
     for algo, t_end in (("ppo", 5.0), ("sac", 5.0), ("apg", 2.0))
 }
 # The paper's reward is optimised by LQR, whose step response rises in 0.235 s on Table 3's test, past the 0.22 s
-# of the paper's PPO row. APG and PPO train on faster costs, whose LQRs rise in 0.152 s (APG: roll and pitch rates
-# weighed 50 and their torques 1) and 0.187 s (PPO: roll and pitch torques weighed 4); scored on the paper's
-# reward, both stay at LQR level. SAC scored lower on APG's cost and keeps the paper's.
+# of the paper's PPO row. The agents train on faster costs, whose LQRs rise in 0.152 s (APG: roll and pitch rates
+# weighed 50 and their torques 1) and 0.187 s (PPO and SAC: roll and pitch torques weighed 4); scored on the
+# paper's reward, they stay near LQR level.
 TRAIN_COSTS: dict[str, dict[str, tuple[float, ...]]] = {
     "apg": {"q_coeffs": (200.0, 50.0, 200.0, 50.0, 200.0, 1.0), "r_coeffs": (1.0, 1.0, 10.0)},
     "ppo": {"r_coeffs": (4.0, 4.0, 10.0)},
+    "sac": {"r_coeffs": (4.0, 4.0, 10.0)},
 }
 SECTIONS = ("trainer", "network", "env", "env_params", "run")
 

@@ -150,8 +150,9 @@ def test_checkpoint_round_trip_keeps_the_structural_options(tmp_path):
 
 @pytest.mark.parametrize("algo", ["sac", "apg"])
 def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, algo):
-    options = {"odd_policy": True, "per_axis_policy": True}
-    nets = checkpoint.network_factory(algo, hidden_layer_sizes=(16, 16), **options)(
+    config = RunConfig.default(algo).replace(network={"hidden_layer_sizes": (16, 16)})
+    assert config.network.odd_policy and config.network.per_axis_policy
+    nets = checkpoint.network_factory(algo, **networks.factory_kwargs(config.network))(
         6, 3, preprocess_observations_fn=running_statistics.normalize
     )
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
@@ -163,7 +164,6 @@ def test_sac_and_apg_policies_take_the_same_options_and_round_trip(tmp_path, alg
     moved = _loc(nets.policy_network.apply(normaliser, params[1], obs.at[:, 0].add(1.0)))
     np.testing.assert_allclose(moved[:, 1:], _loc(out)[:, 1:], atol=1e-6)  # phi's error moves phi's action only
     np.testing.assert_allclose(_scale(nets.policy_network.apply(normaliser, params[1], -obs)), _scale(out), atol=1e-6)
-    config = RunConfig.default(algo).replace(network={"hidden_layer_sizes": (16, 16)})  # brax's activations
     folder = checkpoint.save(tmp_path, 3, AgentParams(*params), config)
     assert checkpoint.load_config(folder)["network_factory_kwargs"]["odd_policy"] is True
     policy = checkpoint.load_policy(folder)

@@ -84,13 +84,13 @@ def test_lqr_paper_test_matches_numpy_clipped_closed_loop(linear_env):
 
 @pytest.mark.parametrize(
     "costs, rise",
-    [({}, 0.2353), (TRAIN_COSTS["apg"], 0.1516), (TRAIN_COSTS["ppo"], 0.1874)],
-    ids=["paper", "apg", "ppo"],
+    [({}, 0.2353), (TRAIN_COSTS["apg"], 0.1516), (TRAIN_COSTS["ppo"], 0.1874), (TRAIN_COSTS["sac"], 0.1874)],
+    ids=["paper", "apg", "ppo", "sac"],
 )
 def test_the_lqrs_of_the_training_costs_rise_within_table_3s_0_22_s_where_the_papers_does_not(costs, rise):
     """Table 3's test (linear, phi from pi/4 to 1) of the clipped LQR of a cost, in numpy on the spec's model, and
-    its paper reward: APG's training cost rises in 0.152 s and still scores -0.972 on the paper's reward, PPO's in
-    0.187 s at -0.936."""
+    its paper reward: APG's training cost rises in 0.152 s and still scores -0.972 on the paper's reward, PPO's and
+    SAC's in 0.187 s at -0.936."""
     phi, total = ref.lqr_paper_step(costs.get("q_coeffs", ref.Q_C), costs.get("r_coeffs", ref.R_C))
     assert ref.rise_time(phi) == pytest.approx(rise, abs=1e-4)
     assert (rise <= 0.22) == bool(costs) and ref.overshoot(phi) <= 5.0 and total >= -0.975
