@@ -148,9 +148,14 @@ class SACNetworkConfig(NetworkConfig):
         True, "Q as a sum over the axes of one MLP of each axis' errors and action, as the cost is"
     )
     critic_layer_norm: bool = setting(True, "layer normalisation after each hidden layer of the critics")
+    critic_activation: str = setting(
+        "policy", "the critics' hidden-layer activation ('policy': the policy's)", choices=("policy", *ACTIVATIONS)
+    )
 
     def _extra_kwargs(self) -> dict[str, Any]:
-        return {"per_axis_critic": self.per_axis_critic, "q_network_layer_norm": self.critic_layer_norm}
+        kwargs = {"per_axis_critic": self.per_axis_critic, "q_network_layer_norm": self.critic_layer_norm}
+        own = self.critic_activation != "policy"
+        return {**kwargs, "critic_activation": self.critic_activation} if own else kwargs
 
 
 @dataclasses.dataclass(frozen=True)

@@ -153,16 +153,22 @@ def make_sac_networks(
     per_axis_policy: bool = False,
     anchored_policy: bool = False,
     per_axis_critic: bool = False,
+    critic_activation: str | None = None,
     **kwargs: Any,
 ):
-    """brax's `make_sac_networks`, with the policy made odd, per-axis and/or anchored and the critic per-axis as
-    asked."""
+    """brax's `make_sac_networks`, with the policy made odd, per-axis and/or anchored, the critic per-axis and its
+    activation (by name; None: the policy's) as asked."""
     base = _sac_networks.make_sac_networks(observation_size, action_size, **kwargs)
     flags = odd_policy, per_axis_policy, anchored_policy
     base = _replace_policy(base, observation_size, action_size, flags, kwargs, (256, 256), linen.relu)
+    critic_kwargs = {**kwargs, "activation": _networks.ACTIVATION[critic_activation]} if critic_activation else kwargs
     if per_axis_critic:
         _check_axes("per_axis_critic", observation_size, action_size)
-        base = base.replace(q_network=_per_axis_q_network(_flat_size(observation_size), action_size, **kwargs))
+        base = base.replace(q_network=_per_axis_q_network(_flat_size(observation_size), action_size, **critic_kwargs))
+    elif critic_activation:
+        base = base.replace(
+            q_network=_sac_networks.make_sac_networks(observation_size, action_size, **critic_kwargs).q_network
+        )
     return base
 
 
@@ -310,7 +316,7 @@ def _anchored(policy, action_size: int, observation_size: int):
 
 for _factory, _base, _extra in (
     (make_ppo_networks, _ppo_networks.make_ppo_networks, {"output_init_scale": 1.0, "min_std": None}),
-    (make_sac_networks, _sac_networks.make_sac_networks, {"per_axis_critic": False}),
+    (make_sac_networks, _sac_networks.make_sac_networks, {"per_axis_critic": False, "critic_activation": None}),
     (make_apg_networks, _apg_networks.make_apg_networks, {}),
 ):
     _brax_compat.with_keyword_signature(

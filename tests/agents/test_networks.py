@@ -237,3 +237,46 @@ def test_the_sac_config_records_its_critic_layer_norm_for_the_checkpoint():
     assert config.network.factory_kwargs()["q_network_layer_norm"] is True
     off = config.replace(network={"critic_layer_norm": False})
     assert off.network.factory_kwargs()["q_network_layer_norm"] is False
+
+
+@pytest.mark.parametrize("per_axis_critic", [True, False])
+def test_critic_activation_changes_the_critics_only(per_axis_critic):
+    def nets(activation, **critic):
+        kwargs = {"hidden_layer_sizes": (16, 16), "per_axis_critic": per_axis_critic, "odd_policy": True}
+        return networks.make_sac_networks(6, 3, activation=activation, **kwargs, **critic)
+
+    mixed, relu, swish = nets(jax.nn.swish, critic_activation="relu"), nets(jax.nn.relu), nets(jax.nn.swish)
+    obs = 2.0 * jax.random.normal(jax.random.PRNGKey(5), (64, 6))
+    act = jax.random.uniform(jax.random.PRNGKey(6), (64, 3), minval=-1, maxval=1)
+    q_params, policy_params = (
+        mixed.q_network.init(jax.random.PRNGKey(1)),
+        mixed.policy_network.init(jax.random.PRNGKey(2)),
+    )
+    q = {
+        name: n.q_network.apply(None, q_params, obs, act)
+        for name, n in (("mixed", mixed), ("relu", relu), ("swish", swish))
+    }
+    policy = {
+        name: n.policy_network.apply(None, policy_params, obs)
+        for name, n in (("mixed", mixed), ("relu", relu), ("swish", swish))
+    }
+    np.testing.assert_array_equal(q["mixed"], q["relu"])
+    np.testing.assert_array_equal(policy["mixed"], policy["swish"])
+    assert np.abs(q["mixed"] - q["swish"]).max() > 1e-3 and np.abs(policy["mixed"] - policy["relu"]).max() > 1e-3
+
+
+def test_the_sac_config_records_its_critic_activation_for_the_checkpoint(tmp_path):
+    config = RunConfig.default("sac")
+    assert "critic_activation" not in config.network.factory_kwargs()  # the policy's, as checkpoints before it
+    relu = config.replace(network={"critic_activation": "relu", "hidden_layer_sizes": (8, 8)})
+    nets = checkpoint.config_network_factory(relu)(6, 3, preprocess_observations_fn=running_statistics.normalize)
+    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
+    folder = checkpoint.save(
+        tmp_path, 1, AgentParams(normaliser, nets.policy_network.init(jax.random.PRNGKey(0))), relu
+    )
+    kwargs = checkpoint.load_config(folder)["network_factory_kwargs"]
+    assert kwargs["critic_activation"] == "relu" and kwargs["activation"] == jax.nn.swish.__name__  # silu
+    loaded = checkpoint.load(folder)
+    assert np.isfinite(loaded.policy().apply((), jnp.ones(6))[0]).all()
+    with pytest.raises(ValueError, match="critic_activation must be one of"):
+        config.replace(network={"critic_activation": "sigmoid"}).validate()
