@@ -234,10 +234,10 @@ class SACConfig(TrainerConfig):
 
     ALGO: ClassVar[str] = "sac"
 
-    num_timesteps: int = _timesteps(1_000_000, ", the replay prefill included")
+    num_timesteps: int = _timesteps(1_500_000, ", the replay prefill included")
     num_envs: int = _num_envs(128)
     num_evals: int = _num_evals(
-        11,
+        16,
         " (on two host devices XLA holds memory per update until an epoch's program ends: fewer, longer epochs take "
         "more)",
     )
