@@ -102,7 +102,7 @@ FIELD_RANGES: dict[str, FieldRange] = {
 
 def ranges_markdown() -> str:
     """`FIELD_RANGES` as a markdown table (field, type, allowed, condition across fields)."""
-    return markdown_table(FIELD_RANGES, _PARAM_SHAPES)
+    return markdown_table(FIELD_RANGES, PARAM_SHAPES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,7 +257,7 @@ PARAM_DEFAULTS: dict[str, Any] = {
     "reference": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
 }
 
-_PARAM_SHAPES = {
+PARAM_SHAPES: dict[str, tuple[int, ...]] = {  # one env's shape of each EnvParams field that is no scalar
     "inertia": (3,),
     "soft_rate_limit": (3,),
     "input_cap": (3,),
@@ -296,7 +296,7 @@ def check_param_shapes(params: Any) -> None:
     if not isinstance(params, EnvParams):
         raise TypeError(f"params must be an EnvParams (quadsim_jax.make_params); got {type(params).__name__}")
     for name in PARAM_DEFAULTS:
-        shape, expected = np.shape(getattr(params, name)), _PARAM_SHAPES.get(name, ())
+        shape, expected = np.shape(getattr(params, name)), PARAM_SHAPES.get(name, ())
         if shape != expected:
             raise ValueError(f"params.{name} must have shape {expected} for one env; got {shape}")
 
@@ -350,7 +350,7 @@ def _check_setting(name: str, value: Any, dtype: np.dtype) -> Any:
 
 def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
     """`value` checked for type, shape and range, as an array in `dtype`."""
-    spec, shape = FIELD_RANGES[name], _PARAM_SHAPES.get(name, ())
+    spec, shape = FIELD_RANGES[name], PARAM_SHAPES.get(name, ())
     what = f"a real number or an array-like of real numbers of shape {shape}" if shape else "a real number"
     require(is_real_array_like(value), name, f"{what} (not a bool, a string or None)", value, TypeError)
     array = as_float64(name, value)

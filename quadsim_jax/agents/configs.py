@@ -4,14 +4,20 @@
 `quadsim_jax.agents.hyperparameters`), its networks (`PPONetworkConfig`, `SACNetworkConfig`, `APGNetworkConfig`),
 the training env (an `EnvConfig` and `EnvParams` overrides) and the run's seeds (`RunSettings`).
 `RunConfig.default(algo)` is what `python -m train <algo>` runs with no flags and `to_dict()` is that run's
-`config.json`. Each field's help text is its metadata, from which the CLI's flags are generated;
-`validate(devices)` raises ValueError naming the bad field.
+`config.json`. Each field's help text is its metadata, from which the CLI's flags are generated. Every field's
+type follows from its annotation: `from_dict` and `validate(devices)` check it (`check_types`) and raise ValueError
+naming the section and the field.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import dataclasses
-from collections.abc import Mapping
+import functools
+import numbers
+import typing
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, ClassVar
 
 from quadsim_jax.agents.hyperparameters import (
@@ -24,7 +30,7 @@ from quadsim_jax.agents.hyperparameters import (
     help_text,
     setting,
 )
-from quadsim_jax.config import PARAM_DEFAULTS, EnvConfig
+from quadsim_jax.config import FIELD_RANGES, PARAM_DEFAULTS, PARAM_SHAPES, EnvConfig
 
 ALGORITHMS = ("ppo", "sac", "apg")
 SEED_LIMIT = 2**32  # seeds are drawn as jax.random.PRNGKey(seed): 32 bits
@@ -46,6 +52,9 @@ __all__ = [
     "SACConfig",
     "SACNetworkConfig",
     "TrainerConfig",
+    "check_env_params",
+    "check_seeds",
+    "check_types",
     "help_text",
     "setting",
 ]
@@ -68,7 +77,9 @@ class NetworkConfig:
 
     def __post_init__(self):
         for name in self.LAYERS:  # a list (from JSON or a flag) becomes the tuple the factory takes
-            object.__setattr__(self, name, tuple(getattr(self, name)))
+            sizes = getattr(self, name)
+            if isinstance(sizes, Iterable) and not isinstance(sizes, (str, bytes, Mapping)):
+                object.__setattr__(self, name, tuple(sizes))
 
     def validate(self) -> None:
         """Raises ValueError for an unknown activation or distribution, or a layer size below 1."""
@@ -228,15 +239,16 @@ class RunConfig:
     run: RunSettings = RunSettings()
 
     def __post_init__(self):
-        if self.trainer.ALGO not in ALGORITHMS:
+        if getattr(type(self.trainer), "ALGO", None) not in ALGORITHMS:
             raise ValueError(f"trainer must be a PPOConfig, SACConfig or APGConfig; got {type(self.trainer).__name__}")
         if type(self.network) is not NETWORKS[self.algo]:
             raise ValueError(
                 f"network must be a {NETWORKS[self.algo].__name__} for {self.algo}; got {type(self.network).__name__}"
             )
-        unknown = sorted(set(self.env_params) - set(PARAM_DEFAULTS))
-        if unknown:
-            raise ValueError(f"env_params must name EnvParams fields ({', '.join(PARAM_DEFAULTS)}); got {unknown}")
+        for name, kind, article in (("env", EnvConfig, "an"), ("run", RunSettings, "a")):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name} must be {article} {kind.__name__}; got {type(getattr(self, name)).__name__}")
+        _check_param_names(self.env_params)
         params = {k: tuple(v) if isinstance(v, (list, tuple)) else v for k, v in self.env_params.items()}
         object.__setattr__(self, "env_params", params)
 
@@ -260,6 +272,7 @@ class RunConfig:
             if name not in SECTIONS:
                 raise ValueError(f"sections must be among {', '.join(SECTIONS)}; got {name!r}")
             if name == "env_params":
+                _check_param_names(value)
                 updates[name] = {**self.env_params, **value}
             elif isinstance(value, Mapping):
                 updates[name] = _replace_fields(getattr(self, name), name, value)
@@ -273,9 +286,13 @@ class RunConfig:
 
     def validate(self, devices: int = 1) -> RunConfig:
         """Itself, if it can run on `devices` devices (a run uses at most `trainer.max_devices_per_host`);
-        raises ValueError (TypeError for a wrongly typed env value) naming the field otherwise."""
+        raises ValueError naming the field otherwise (`section.field` for a value of the wrong type)."""
         from quadsim_jax.env import make  # the env's own checks, across its fields
 
+        for name in ("trainer", "network", "env", "run"):
+            section = getattr(self, name)
+            check_types(type(section), {f.name: getattr(section, f.name) for f in dataclasses.fields(section)}, name)
+        check_env_params(self.env_params)
         self.run.validate()
         self.network.validate()
         self.trainer.validate(self.trainer.devices_used(devices))
@@ -293,18 +310,155 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunConfig:
-        """The tree `to_dict` wrote; raises ValueError naming an unknown algorithm, section or field."""
-        unknown = sorted(set(data) - {"algo", *SECTIONS})
+        """The tree `to_dict` wrote (any JSON value); raises ValueError naming a missing or unknown algorithm, a
+        section that is not an object, or a field of an unknown name or of the wrong type."""
+        keys = ", ".join(["algo", *SECTIONS])
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a run config must be a JSON object of {keys}; got {_shown(data)}")
+        unknown = sorted(set(data) - {"algo", *SECTIONS}, key=str)
         if unknown:
-            raise ValueError(f"a run config holds {', '.join(['algo', *SECTIONS])}; got unknown keys {unknown}")
-        sections = {name: data[name] for name in SECTIONS if name in data and name != "env_params"}
-        config = cls.default(data.get("algo", "")).replace(**sections)
-        return dataclasses.replace(config, env_params=data.get("env_params", {}))
+            raise ValueError(f"a run config holds {keys}; got unknown keys {unknown}")
+        if "algo" not in data:
+            raise ValueError(f"algo is missing: a run config names its algorithm, one of {', '.join(ALGORITHMS)}")
+        if not isinstance(data["algo"], str):
+            raise ValueError(f"algo must be a string, one of {', '.join(ALGORITHMS)}; got {_shown(data['algo'])}")
+        default = cls.default(data["algo"])
+        sections = {}
+        for name in SECTIONS:
+            if name in data and name != "env_params":
+                _require_object(name, data[name])
+                sections[name] = check_types(type(getattr(default, name)), data[name], name)
+        config = default.replace(**sections)
+        return dataclasses.replace(config, env_params=check_env_params(data.get("env_params", {})))
+
+
+def check_types(kind: type, values: Mapping[str, Any], section: str) -> dict[str, Any]:
+    """`values` of fields of the dataclass `kind`, each as its annotated type (an int as a float where a float is
+    due, a list as a tuple); raises ValueError naming `section.field` and what it allows, or an unknown field."""
+    _check_field_names(kind, section, values)
+    fields = {field.name: field for field in dataclasses.fields(kind)}
+    hints = _type_hints(kind)
+    return {
+        name: _typed(f"{section}.{name}", hints[name], value, _choices(kind, fields[name]))
+        for name, value in values.items()
+    }
+
+
+def check_env_params(params: Any) -> dict[str, Any]:
+    """EnvParams overrides, each a float or, for a field of shape (n,), a float or a tuple of n floats; raises
+    ValueError naming `env_params.<name>` for a value of another kind."""
+    _check_param_names(params)
+    checked = {}
+    for name, value in params.items():
+        shape = PARAM_SHAPES.get(name, ())
+        if _is_number(value):
+            checked[name] = float(value)
+        elif shape and isinstance(value, (list, tuple)) and len(value) == shape[0] and all(map(_is_number, value)):
+            checked[name] = tuple(float(item) for item in value)
+        else:
+            lists = f", or a list of {shape[0]} numbers" if shape else ""
+            raise ValueError(f"env_params.{name} must be a number (not a bool or a string){lists}; got {_shown(value)}")
+    return checked
+
+
+def check_seeds(seeds: Any) -> list[int]:
+    """`seeds` as a list of ints, if they are one or more distinct ints in [0, 2**32); raises ValueError naming
+    `seeds` otherwise."""
+    allowed = "one or more distinct ints in [0, 2**32), not bools (jax.random.PRNGKey(seed) keeps 32 bits)"
+    listed = None
+    if isinstance(seeds, Iterable) and not isinstance(seeds, (str, bytes, Mapping)):
+        with contextlib.suppress(TypeError):  # a 0-d array has no items
+            listed = list(seeds)
+    if listed is None:
+        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}")
+    seeds = listed
+    bad = [seed for seed in seeds if not _is_int(seed) or not 0 <= seed < SEED_LIMIT]
+    if not seeds or bad:
+        among = f", of which {_shown(bad[0])} is not" if bad else ""
+        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}{among}")
+    repeated = sorted(seed for seed, count in collections.Counter(seeds).items() if count > 1)
+    if repeated:
+        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}, which repeats {repeated}")
+    return [int(seed) for seed in seeds]
+
+
+def _typed(where: str, hint: Any, value: Any, choices: tuple[str, ...] = ()) -> Any:
+    """`value` as type `hint` (bool, int, float, str or a tuple of one of these), or ValueError naming `where`."""
+    if typing.get_origin(hint) is tuple and typing.get_args(hint)[1:] == (...,):
+        item = typing.get_args(hint)[0]
+        allowed, items, fits = _KINDS[item]
+        if not isinstance(value, (list, tuple)) or not all(map(fits, value)):
+            raise ValueError(f"{where} must be a list of {items}, each {allowed}; got {_shown(value)}")
+        return tuple(item(entry) for entry in value)
+    allowed, _, fits = _KINDS[hint]
+    if choices:
+        allowed = f"one of {', '.join(choices)}"
+    if not fits(value) or (choices and value not in choices):
+        raise ValueError(f"{where} must be {allowed}; got {_shown(value)}")
+    return hint(value)
+
+
+@functools.cache
+def _type_hints(kind: type) -> dict[str, Any]:
+    return typing.get_type_hints(kind)
+
+
+def _choices(kind: type, field: dataclasses.Field) -> tuple[str, ...]:
+    return tuple(field.metadata.get("choices") or (FIELD_RANGES[field.name].choices if kind is EnvConfig else ()))
+
+
+def _is_int(value: Any) -> bool:
+    """An int (a bool is none) within float range, where the schedules' arithmetic takes it."""
+    return isinstance(value, numbers.Integral) and _is_number(value)
+
+
+def _is_number(value: Any) -> bool:
+    """An int or a float (a bool is none); an int only within float range."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
+
+
+_KINDS: dict[type, tuple[str, str, Callable[[Any], bool]]] = {  # what a field takes, a list's items, the check
+    bool: ("true or false (a bool)", "bools", lambda value: isinstance(value, bool)),
+    int: ("an int (not a bool or a float) of magnitude below 1.8e308", "ints", _is_int),
+    float: ("a number (an int or a float, not a bool or a string) of magnitude below 1.8e308", "numbers", _is_number),
+    str: ("a string", "strings", lambda value: isinstance(value, str)),
+}
+
+
+def _shown(value: Any, limit: int = 80) -> str:
+    """`value`'s repr, cut to `limit` characters, and its type."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int too long to print
+        text = "an int of many digits"
+    return f"{text if len(text) <= limit else text[: limit - 3] + '...'} ({type(value).__name__})"
+
+
+def _require_object(name: str, value: Any) -> None:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{name} must be a JSON object (its field names to values); got {_shown(value)}")
+
+
+def _check_param_names(params: Any) -> None:
+    _require_object("env_params", params)
+    unknown = sorted(set(params) - set(PARAM_DEFAULTS), key=str)
+    if unknown:
+        raise ValueError(f"env_params must name EnvParams fields ({', '.join(PARAM_DEFAULTS)}); got {unknown}")
+
+
+def _check_field_names(section: Any, name: str, values: Mapping[str, Any]) -> None:
+    known = {f.name for f in dataclasses.fields(section)}
+    unknown = sorted(set(values) - known, key=str)
+    if unknown:
+        raise ValueError(f"{name} has no field(s) {unknown}; its fields: {', '.join(sorted(known))}")
 
 
 def _replace_fields(section: Any, name: str, values: Mapping[str, Any]) -> Any:
-    known = {f.name for f in dataclasses.fields(section)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"{name} has no field(s) {unknown}; its fields: {', '.join(sorted(known))}")
+    _check_field_names(section, name, values)
     return dataclasses.replace(section, **values)

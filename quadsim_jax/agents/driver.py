@@ -23,7 +23,7 @@ from quadsim_jax import _brax_compat, memory  # noqa: F401  (_brax_compat: impor
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
 from quadsim_jax.agents.checkpoint import AgentParams
-from quadsim_jax.agents.configs import RunConfig
+from quadsim_jax.agents.configs import RunConfig, check_seeds
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, make
 from quadsim_jax.rollout import rollout, stateless
 
@@ -110,10 +110,11 @@ def memory_needed(config: RunConfig, seeds: int) -> int:
 
 def check_memory(config: RunConfig, seeds: int) -> None:
     """Raises ValueError, before anything is allocated, if training `seeds` seeds of `config` cannot fit here."""
+    replay = ", or max_replay_size (--max-replay-size)" if hasattr(config.trainer, "replay_capacity") else ""
     memory.check_fits(
         memory_needed(config, seeds),
         f"training {seeds:,d} seed(s) of {config.trainer.num_envs:,d} envs",
-        "train fewer seeds at once (or over processes: --num-processes) or fewer envs",
+        f"lower seeds (--seeds, or spread them over processes: --num-processes), num_envs (--num-envs){replay}",
     )
 
 
@@ -200,8 +201,8 @@ def fit(
     start: Snapshot | None = None,
 ) -> TrainResult:
     """`train` of `make_trainer(config, devices)` over the local devices, for `seeds` (default: the config's)."""
+    seeds = check_seeds(config.run.seed_list if seeds is None else seeds)
     devices = local_devices(config.trainer.max_devices_per_host)
-    seeds = config.run.seed_list if seeds is None else list(seeds)
     check_memory(config, len(seeds))
     trainer = make_trainer(config, len(devices))
     return train(trainer, Schedule.of(config.trainer), seeds, devices, progress, initial_params, snapshot, start)
