@@ -337,6 +337,19 @@ def episode_env(env: QuadSimEnv, options: dict[str, Any], num_envs: int) -> tupl
     return variant, jax.tree.map(lambda *leaves: jnp.stack(leaves), *rows)
 
 
+def host_actions(actions: Any, dtype: np.dtype, low: float = -1.0, high: float = 1.0) -> np.ndarray:
+    """`actions` as a `dtype` NumPy array, finite entries clipped to [low, high] in their own dtype first.
+
+    So a finite action too large for `dtype` (1e300 in float64 for float32) clips to the bound, as any
+    other large finite action does, instead of overflowing to inf in the cast, which the env would take
+    for a non-finite action (0 torque). NaN and inf pass through unchanged: the env replaces them by 0.
+    """
+    actions = np.asarray(actions)
+    if actions.dtype.kind in "iuf":
+        actions = np.where(np.isfinite(actions), np.clip(actions, low, high), actions)
+    return actions.astype(dtype)
+
+
 def check_options(options: dict[str, Any] | None, allowed: tuple[str, ...]) -> dict[str, Any]:
     """A copy of the reset `options`; raises ValueError on keys outside `allowed`."""
     options = {} if options is None else dict(options)

@@ -29,6 +29,7 @@ from quadsim_jax.adapters._batched import (
     draw_seeds,
     ended,
     episode_env,
+    host_actions,
     make_core,
     make_spaces,
     seed_words,
@@ -96,7 +97,7 @@ class QuadSimGymEnv(gymnasium.Env):
         """Advances one control period; `terminated` and `truncated` are the core's flags."""
         if self._words is None:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=self._core.dtype)
+        action = host_actions(action, self._core.dtype)
         if action.shape != (ACTION_SIZE,):
             raise ValueError(f"action must have shape ({ACTION_SIZE},); got {action.shape}")
         self._words, outputs = self._core.step(self._words, action[None])
@@ -197,7 +198,7 @@ class QuadSimVectorEnv(VectorEnv):
         """Steps every env (next-step autoreset); returns batched NumPy results."""
         if self._words is None:
             raise RuntimeError("call reset() before step()")
-        actions = np.asarray(actions, dtype=self._core.dtype)
+        actions = host_actions(actions, self._core.dtype)
         if actions.shape != (self.num_envs, ACTION_SIZE):
             raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_SIZE}); got {actions.shape}")
         restart = self._core.step_next_reset if self._ended.any() else self._core.step

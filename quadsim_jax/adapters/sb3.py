@@ -28,6 +28,7 @@ from quadsim_jax.adapters._batched import (
     check_options,
     draw_seeds,
     episode_env,
+    host_actions,
     make_core,
     make_spaces,
     seed_words,
@@ -98,7 +99,7 @@ class QuadSimVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         """Stores the actions for `step_wait`."""
-        actions = np.asarray(actions, dtype=self._core.dtype)
+        actions = host_actions(actions, self._core.dtype)
         if actions.shape != (self.num_envs, ACTION_SIZE):
             raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_SIZE}); got {actions.shape}")
         self._actions = actions

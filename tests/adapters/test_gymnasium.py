@@ -167,6 +167,23 @@ def test_bad_inputs_raise_clear_errors():
         vec.reset(options={"reset_mask": np.array([1, 0])})
 
 
+def test_every_finite_action_clips_to_the_bound_and_non_finite_ones_give_no_torque():
+    # 1e300 overflows float32: it must clip to +1 like any large finite action, not turn inf (0 torque).
+    env, vec = QuadSimGymEnv(), QuadSimVectorEnv(2)
+    u_limit = np.asarray(env.env.params.u_limit, np.float64)
+    for action, torque in (
+        ([1e300, -1e300, 0.0], [1.0, -1.0, 0.0]),
+        ([2.0, -7.0, 0.5], [1.0, -1.0, 0.5]),
+        ([np.nan, np.inf, -np.inf], [0.0, 0.0, 0.0]),
+    ):
+        env.reset(seed=0)
+        info = env.step(np.array(action, np.float64))[4]
+        np.testing.assert_allclose(info["torque"], torque * u_limit, rtol=1e-6)
+        vec.reset(seed=0)
+        infos = vec.step(np.array([action, action], np.float64))[4]
+        np.testing.assert_allclose(infos["torque"], np.stack([torque * u_limit] * 2), rtol=1e-6)
+
+
 def test_rgb_array_frames_change_with_the_attitude_and_render_fps_is_the_control_rate():
     env = QuadSimGymEnv(render_mode="rgb_array", nonlinear=False, control_freq=25.0, sim_freq=250.0)
     assert env.metadata["render_fps"] == 25.0 and "rgb_array" in env.metadata["render_modes"]

@@ -96,6 +96,19 @@ def test_vec_env_interface():
         env.step(np.zeros((3, 3), np.float32))
 
 
+def test_vec_env_clips_every_finite_action_to_the_bound_and_non_finite_ones_give_no_torque():
+    env = QuadSimVecEnv(3, nonlinear=False)
+    env.reset()
+    env.step(np.array([[1e300, -1e300, 0.0], [2.0, -7.0, 0.5], [np.nan, np.inf, -np.inf]], np.float64))
+    x = np.stack(env.get_attr("x"))
+    torque = np.stack(env.get_attr("torque"))
+    u_limit = np.asarray(env.env.params.u_limit, np.float64)
+    np.testing.assert_allclose(torque[0], [1.0, -1.0, 0.0] * u_limit, rtol=1e-6)  # 1e300 no longer overflows
+    np.testing.assert_allclose(torque[1], [1.0, -1.0, 0.5] * u_limit, rtol=1e-6)
+    np.testing.assert_allclose(torque[2], 0.0, atol=0.0)
+    assert np.all(np.isfinite(x))
+
+
 def test_short_ppo_run_through_the_vec_env(monkeypatch, tmp_path):
     monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's default logger makes a folder even when silent
     env = VecMonitor(QuadSimVecEnv(8, nonlinear=True, stochastic=True, t_end=1.0))
