@@ -9,6 +9,7 @@ import jax
 import numpy as np
 from matplotlib.figure import Figure
 
+from quadsim_jax import files
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.evaluation.metrics import AXES, SETTLING_BAND
 from quadsim_jax.rollout import Trajectory
@@ -22,10 +23,10 @@ PAPER_TEST = "the paper's step test: x0 = [pi/4, 0, 0, 0, 0, 0], reference [1, 0
 
 
 def save(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> str:
-    """Writes `fig` to `path` (folders created) and returns the path."""
+    """Writes `fig` to `path` (folders created; whole or not at all) and returns the path."""
     path = os.fspath(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with files.atomic_path(path) as temporary:
+        fig.savefig(temporary, dpi=dpi, format=os.path.splitext(path)[1][1:] or None)
     return path
 
 
@@ -244,6 +245,5 @@ def attitude_gif(
 
     frames, real_time = attitude_frames(trajectory, stride, caption)
     path = os.fspath(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     save_gif(frames, path, real_time if fps is None else fps)
     return path

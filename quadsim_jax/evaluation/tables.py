@@ -8,6 +8,7 @@ import os
 
 import numpy as np
 
+from quadsim_jax import files
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.evaluation import metrics as metrics_lib
 from quadsim_jax.evaluation import statistics
@@ -128,16 +129,15 @@ def write_tables(
     title: str = "Step-response metrics",
     description: str | None = None,
 ) -> tuple[str, str]:
-    """Writes `results[policy][variant]` as markdown (header, one table per variant) and one long-format CSV.
+    """Writes `results[policy][variant]` as markdown (header, one table per variant) and one long-format CSV,
+    each whole or not at all.
 
     `description` says which test the results come from; by default it is read off the trajectories.
     """
-    os.makedirs(out_dir, exist_ok=True)
     md_path = os.path.join(out_dir, f"{stem}.md")
-    with open(md_path, "w") as f:
-        f.write(markdown(results, title, description))
+    files.write_text(md_path, markdown(results, title, description))
     csv_path = os.path.join(out_dir, f"{stem}.csv")
-    with open(csv_path, "w", newline="") as f:
+    with files.atomic_path(csv_path) as temporary, open(temporary, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["variant", "policy", "metric", "mean", "ci95", "n"])
         for variant in dict.fromkeys(v for per_policy in results.values() for v in per_policy):

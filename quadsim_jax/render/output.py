@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from quadsim_jax import files
 from quadsim_jax.render.renderer import AttitudeRenderer
 
 
@@ -50,7 +51,8 @@ def render_trajectory(
 
 
 def save_gif(frames: np.ndarray, path, fps: float = 25.0) -> None:
-    """Writes (N, H, W, 3) uint8 frames to `path` as a looping GIF at `fps`, all on one shared palette."""
+    """Writes (N, H, W, 3) uint8 frames to `path` as a looping GIF at `fps`, all on one shared palette (folders
+    created; whole or not at all)."""
     from PIL import Image
 
     frames = np.asarray(frames)
@@ -61,7 +63,10 @@ def save_gif(frames: np.ndarray, path, fps: float = 25.0) -> None:
     palette = Image.fromarray(np.concatenate(list(sample), axis=0)).quantize(255, method=Image.Quantize.MEDIANCUT)
     images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     duration = max(round(1000.0 / float(fps)), 10)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0, disposal=1)
+    with files.atomic_path(path) as temporary:
+        images[0].save(
+            temporary, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0, disposal=1
+        )
 
 
 _window: dict = {}
