@@ -9,6 +9,7 @@ nav:
   - Home: index.md
   - The environment: environment.md
   - Training: training.md
+  - Run folders: run-folders.md
   - Comparison and the study: study.md
   - Adapters: adapters.md
   - Speed: speed.md

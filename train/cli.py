@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from quadsim_jax import files
 from quadsim_jax import variants as variants_lib
 
 
@@ -55,8 +56,9 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def run_main(main, argv: list[str]) -> int:
-    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `RunFailed` one line and
-    exit status 1; the folders it locked are released when it returns."""
+    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `RunFailed`, a failed
+    write (a full disk) or an exhausted memory one line and exit status 1, Ctrl-C one line and exit status 130,
+    each saying how to go on (`set_resume_advice`); the folders it locked are released when it returns."""
     try:
         return int(main(argv) or 0)
     except UsageError as error:
@@ -65,8 +67,31 @@ def run_main(main, argv: list[str]) -> int:
     except RunFailed as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"error: interrupted; {_resume_advice[0]}", file=sys.stderr)
+        return 130
+    except OSError as error:
+        where = f" ({error.filename})" if error.filename else ""
+        print(f"error: {error.strerror or error}{where}; {_resume_advice[0]}", file=sys.stderr)
+        return 1
+    except Exception as error:
+        if "RESOURCE_EXHAUSTED" not in str(error):
+            raise
+        first = str(error).strip().splitlines()[0]
+        print(f"error: out of memory ({first}); {_resume_advice[0]}", file=sys.stderr)
+        return 1
     finally:
         release_locks()
+        set_resume_advice(RERUN_ADVICE)
+
+
+RERUN_ADVICE = "nothing was finished: run the command again"
+_resume_advice = [RERUN_ADVICE]
+
+
+def set_resume_advice(text: str) -> None:
+    """What `run_main` says to do after an interrupt or a failed write from now on (the command that goes on)."""
+    _resume_advice[0] = text
 
 
 # XLA:CPU's AOT loader compares the features a cached executable was compiled with against the host's, and the
@@ -177,22 +202,92 @@ def release_locks() -> None:
         _held_locks.popitem()[1].close()
 
 
-def claim_run_folder(folder: pathlib.Path, overwrite: bool = False, resume: bool = False) -> pathlib.Path:
-    """Locks `folder` for a new run (`lock_folder`) and clears it: a folder holding a run is refused unless
-    `overwrite` (its contents removed) or `resume` (kept, to continue it); one holding anything else is refused."""
-    lock_folder(folder)
+MARKER = ".quadsim-run.json"  # {"kind", "package", "version"}: a folder is a run only if this package marked it
+_TRAINER_OUTPUTS = (
+    *("config.json", "run.json", "metrics.json", "metrics*.md", "metrics*.csv", "checkpoint", "snapshots"),
+    *("tensorboard", "training_log.csv", "training_curve.png", "attitude.gif", "step_response.png", "figure2.png"),
+)
+_EVALUATION_OUTPUTS = ("comparison.md", "comparison.csv", "robust.md", "robust.csv", "figure2.png", "attitude_*.gif")
+RUN_OUTPUTS = {  # per kind of run, the names (glob patterns) of what it writes: all that --overwrite removes
+    "ppo": _TRAINER_OUTPUTS,
+    "sac": _TRAINER_OUTPUTS,
+    "apg": _TRAINER_OUTPUTS,
+    "compare": _EVALUATION_OUTPUTS,
+    "sb3": (
+        *_EVALUATION_OUTPUTS,
+        *("ppo.zip", "sac.zip", "td3.zip", "a2c.zip", "ddpg.zip", "training.json", "training_log.csv", "tensorboard"),
+    ),
+    "study": (
+        *("study.json", "study.md", "study.png", "scenarios.png", "evaluation_settings.json", "classical"),
+        *("ppo", "sac", "apg", "scenarios"),
+    ),
+}
+
+
+PACKAGE = "quadsim-jax"
+TRAINERS = ("ppo", "sac", "apg")
+
+
+def run_kind(folder: pathlib.Path) -> str | None:
+    """The kind of run (`RUN_OUTPUTS`'s keys) this package marked `folder` as holding; None for any other folder."""
+    try:
+        marker = json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    kind = marker.get("kind") if isinstance(marker, dict) else None
+    return kind if kind in RUN_OUTPUTS and marker.get("package") == PACKAGE else None
+
+
+def mark_run(folder: pathlib.Path, kind: str) -> None:
+    """Marks `folder` as holding a run of `kind` written by this package (`run_kind` reads it)."""
+    write_json(folder / MARKER, {"kind": kind, "package": PACKAGE, "version": importlib.metadata.version(PACKAGE)})
+
+
+def run_outputs(folder: pathlib.Path, kind: str) -> list[pathlib.Path]:
+    """What a run of `kind` wrote into `folder`: its outputs, temporary files and marker (not its lock)."""
+    found = {folder / MARKER} if (folder / MARKER).exists() else set()
+    for pattern in RUN_OUTPUTS[kind]:
+        found.update(folder.glob(pattern))
+    found.update(p for p in folder.iterdir() if files.is_temporary(p))
+    return sorted(found)
+
+
+def claim_run_folder(
+    folder: pathlib.Path,
+    kind: str,
+    overwrite: bool = False,
+    resume: bool = False,
+    flag: str = "--out",
+    can_overwrite: bool = True,
+) -> pathlib.Path:
+    """Locks `folder` for a run of `kind` (`lock_folder`) and marks it (`mark_run`). An empty folder is taken; one
+    that holds a run this package marked is kept if `resume` and of this kind, emptied of that run's outputs (and
+    nothing else: `run_outputs`) if `overwrite`, and refused otherwise; a folder holding anything else is refused.
+    `can_overwrite`: whether the command has an --overwrite for the refusal to name."""
+    had_lock = (folder / LOCK_FILE).exists()
+    lock_folder(folder, flag)
     contents = [p for p in folder.iterdir() if p.name != LOCK_FILE]
-    if not contents or resume:
-        return folder
-    if not any((folder / name).exists() for name in ("run.json", "config.json")):
-        raise UsageError(f"--out {folder} holds files that are not a run; give a new or empty folder")
-    if not overwrite:
-        state = "a finished run" if (folder / "metrics.json").is_file() else "an unfinished run"
-        raise UsageError(
-            f"--out {folder} holds {state}; --overwrite replaces it, --resume {folder} continues an unfinished one"
-        )
-    for path in contents:
-        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    owner = run_kind(folder)
+    refusal = None
+    if contents and owner is None:
+        refusal = f"{flag} {folder} holds files that are not a run of this package (no {MARKER}); give a new or empty"
+        refusal += " folder"
+    elif contents and not (resume and owner == kind) and not overwrite:
+        finished = (folder / "metrics.json").is_file() or (folder / "comparison.md").is_file()
+        state = "a finished" if finished else "an unfinished"
+        going_on = f", --resume {folder} continues an unfinished one" if owner == kind and owner in TRAINERS else ""
+        instead = "--overwrite replaces it" if can_overwrite else f"give another {flag}"
+        refusal = f"{flag} {folder} holds {state} {owner} run; {instead}{going_on}"
+    if refusal is not None:
+        if not had_lock:  # the folder is left as it was found
+            (folder / LOCK_FILE).unlink()
+        _held_locks.pop(folder).close()
+        raise UsageError(refusal)
+    if contents and not (resume and owner == kind):
+        for path in run_outputs(folder, owner):
+            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    if owner != kind or not contents:
+        mark_run(folder, kind)
     return folder
 
 
@@ -211,23 +306,22 @@ def versions() -> dict[str, str]:
 
 
 def write_json(path: pathlib.Path, value: Any, indent: int | None = 2) -> None:
-    """`value` as strict JSON at `path`, written whole or not at all: to a temporary name beside it, then renamed
-    (a run killed while writing leaves the old file or none, never half of one)."""
-    path = pathlib.Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(json.dumps(jsonable(value), indent=indent))
-    os.replace(temporary, path)
+    """`value` as strict JSON at `path`, written whole or not at all (`quadsim_jax.files`)."""
+    files.write_text(path, json.dumps(jsonable(value), indent=indent))
 
 
-def read_json(path: pathlib.Path) -> Any:
-    """The JSON at `path`; raises UsageError naming the file if it is not JSON (a file some other program
-    damaged: `write_json` never leaves half a file)."""
+RECOMPUTE = "delete it to recompute it"
+
+
+def read_json(path: pathlib.Path, advice: str = RECOMPUTE) -> Any:
+    """The JSON at `path`; raises UsageError naming the file, with `advice`, if it is not JSON (a file some other
+    program damaged: `write_json` never leaves half a file)."""
     try:
         return json.loads(pathlib.Path(path).read_text())
     except OSError as error:
         raise UsageError(f"{path} cannot be read: {error.strerror}") from None
     except (ValueError, UnicodeDecodeError) as error:
-        raise UsageError(f"{path} is not readable JSON ({error}); delete it to recompute it") from None
+        raise UsageError(f"{path} is not readable JSON ({error}); {advice}") from None
 
 
 def jsonable(value: Any) -> Any:

@@ -21,7 +21,17 @@ from quadsim_jax import evaluation
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation.metrics import METRICS
-from train.cli import HelpFormatter, Parser, UsageError, lock_folder, parse_variants, run_folder, run_main, split_list
+from train import flags
+from train.cli import (
+    HelpFormatter,
+    Parser,
+    UsageError,
+    claim_run_folder,
+    parse_variants,
+    run_folder,
+    run_main,
+    split_list,
+)
 
 
 def build_parser(command: str = "compare") -> argparse.ArgumentParser:
@@ -30,6 +40,9 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
         prog=f"python -m train {command}", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
     )
     parser.add_argument("--out", default=None, help="output folder (default: a new runs/compare-<timestamp>)")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace the comparison that --out holds (refused without it)"
+    )
     parser.add_argument(
         "--controllers",
         default=",".join(CONTROLLERS),
@@ -40,7 +53,9 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="[NAME=]PATH",
-        help="a trained agent loaded with quadsim_jax.agents.checkpoint.load_policy (repeatable)",
+        help="a trained agent loaded with quadsim_jax.agents.checkpoint.load_policy (repeatable): a checkpoint, "
+        "seed or run folder, named by its folder unless NAME= precedes it; a spec that is an existing path is a "
+        "path (so a path holding '=' needs no name), any other splits at its first '='",
     )
     parser.add_argument(
         "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"
@@ -52,6 +67,15 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
     return parser
 
 
+def split_checkpoint_spec(spec: str) -> tuple[str, str]:
+    """`(name, path)` of a `--checkpoint [NAME=]PATH`: a spec that is an existing path is that path, any other
+    splits at its first '=' (a name holds none; a path may); the name defaults to the path's last folder."""
+    name, equals, path = spec.partition("=")
+    if os.path.exists(spec) or not equals:
+        name, path = "", spec
+    return name or os.path.basename(os.path.normpath(path)), path
+
+
 def load_checkpoints(specs: list[str]) -> dict:
     """`{name: Policy}` for each `[NAME=]PATH`; raises UsageError for a path that holds no readable checkpoint,
     and for a name already taken (a controller's or another checkpoint's: every column must be one agent)."""
@@ -59,8 +83,7 @@ def load_checkpoints(specs: list[str]) -> dict:
 
     policies = {}
     for spec in specs:
-        name, _, path = spec.rpartition("=")
-        name = name or os.path.basename(os.path.normpath(path))
+        name, path = split_checkpoint_spec(spec)
         if name in policies or name in CONTROLLERS:
             raise UsageError(
                 f"--checkpoint {spec}: the name {name!r} is taken (controllers and checkpoints need names of their "
@@ -87,6 +110,8 @@ def _main(command: str, argv: list[str] | None) -> int:
     variants = parse_variants(args.variants)
     if args.robust < 0 or args.robust == 1:
         raise UsageError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
+    flags.check_seed(args.seed, "--seed")
+    flags.check_at_least(args.timing_repeats, "--timing-repeats", 1, "timed calls per episode")
     env_kwargs = {} if args.t_end is None else {"t_end": args.t_end}
     try:
         variants_lib.make_paper_eval(**env_kwargs)
@@ -96,8 +121,13 @@ def _main(command: str, argv: list[str] | None) -> int:
     policies.update(load_checkpoints(args.checkpoint))
     if not policies:
         raise UsageError("nothing to compare: no controllers selected and no checkpoint given")
+    try:
+        if args.robust:
+            evaluation.check_memory(args.robust, len(policies), advice="lower --robust", variants=variants)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
     out = str(run_folder(args.out, command))
-    lock_folder(pathlib.Path(out))
+    claim_run_folder(pathlib.Path(out), command, overwrite=args.overwrite)
 
     key = jax.random.PRNGKey(args.seed)
     results = {}

@@ -8,7 +8,7 @@ import dataclasses
 import os
 from typing import Any, NamedTuple
 
-from quadsim_jax.agents.configs import RunConfig, help_text
+from quadsim_jax.agents.configs import SEED_LIMIT, RunConfig, help_text
 from quadsim_jax.config import FIELD_RANGES, PARAM_DEFAULTS
 from train import distributed
 from train.cli import HelpFormatter, Parser, UsageError, versions
@@ -35,6 +35,21 @@ class RunOptions(NamedTuple):
         """`run.json`'s content: these options and the installed versions."""
         options = {"resume": self.resume, "compilation_cache": self.compilation_cache, "devices": self.devices}
         return {**options, "versions": versions()}
+
+
+def check_seed(seed: int, flag: str, count: int = 1, why: str = "") -> None:
+    """Raises UsageError unless `seed` and the `count - 1` seeds after it are in [0, 2**32): a key is
+    `jax.random.PRNGKey(seed)`, 32 bits, so a larger seed would repeat a smaller one's key (or overflow)."""
+    if not 0 <= seed <= SEED_LIMIT - count:
+        high = "2**32 - 1" if count == 1 else f"2**32 - {count:,d}"
+        because = why or "keys are jax.random.PRNGKey(seed), 32 bits"
+        raise UsageError(f"{flag} must be in [0, {high}] ({because}); got {seed}")
+
+
+def check_at_least(value: int, flag: str, low: int, what: str) -> None:
+    """Raises UsageError unless `value` >= `low`, saying what the flag counts."""
+    if value < low:
+        raise UsageError(f"{flag} must be at least {low} ({what}); got {value}")
 
 
 def default_compilation_cache() -> str:

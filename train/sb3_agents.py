@@ -22,12 +22,22 @@ from typing import Any
 import jax
 import numpy as np
 
-from quadsim_jax import evaluation
+from quadsim_jax import evaluation, make, memory
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.evaluation.metrics import METRICS
 from quadsim_jax.rollout import Policy
-from train.cli import HelpFormatter, Parser, UsageError, lock_folder, parse_variants, run_folder, run_main, split_list
+from train import flags
+from train.cli import (
+    HelpFormatter,
+    Parser,
+    UsageError,
+    claim_run_folder,
+    parse_variants,
+    run_folder,
+    run_main,
+    split_list,
+)
 from train.run_log import RunLog, eval_summary
 
 ALGORITHMS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
@@ -74,8 +84,13 @@ def build_parser(command: str = "sb3") -> argparse.ArgumentParser:
     parser.add_argument("--stochastic", action=flag, default=False, help="train with noise")
     parser.add_argument("--seed", type=int, default=0, help="seed of training and evaluation")
     parser.add_argument("--out", default=None, help="output folder (default: a new runs/sb3-<timestamp>)")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace the sb3 run that --out holds (refused without it)"
+    )
     parser.add_argument("--progress-bar", action=flag, default=True, help="SB3's progress bar while an agent trains")
-    parser.add_argument("--eval-only", action="store_true", help="load <out>/<algo>.zip instead of training")
+    parser.add_argument(
+        "--eval-only", action="store_true", help="load <out>/<algo>.zip (an sb3 run's --out) instead of training"
+    )
     parser.add_argument(
         "--variants", default=",".join(variants_lib.NAMES), help="comma-separated variants of the paper's test"
     )
@@ -98,9 +113,52 @@ def _validate(args: argparse.Namespace) -> tuple[list[str], tuple[str, ...]]:
         raise UsageError(f"--num-envs must be at least 1; got {args.num_envs}")
     if args.robust < 0 or args.robust == 1:
         raise UsageError(f"--robust must be 0 (off) or at least 2 episodes; got {args.robust}")
-    if args.torch_threads < 1:
-        raise UsageError(f"--torch-threads must be at least 1; got {args.torch_threads}")
+    if args.robust:
+        try:  # before any agent trains
+            evaluation.check_memory(args.robust, len(algos), advice="lower --robust", variants=variants)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+    if not 1 <= args.torch_threads <= TORCH_INT:
+        raise UsageError(f"--torch-threads must be in [1, {TORCH_INT:,d}]; got {args.torch_threads}")
+    if args.timing_repeats < 1:
+        raise UsageError(f"--timing-repeats must be at least 1 (timed calls per episode); got {args.timing_repeats}")
+    try:  # the VecEnv's states alone (a lower bound), before anything is allocated
+        env = make(nonlinear=args.nonlinear, stochastic=args.stochastic)
+        states = args.num_envs * memory.tree_bytes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
+        memory.check_fits(states, f"a VecEnv of {args.num_envs:,d} envs", "lower --num-envs")
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    why = "env i of the --num-envs envs trains from seed + i, each a 32-bit jax.random.PRNGKey of its own"
+    flags.check_seed(args.seed, "--seed", args.num_envs, why)
     return algos, variants
+
+
+TORCH_INT = 2**31 - 1  # torch takes a thread count as a C int
+
+
+def check_device(text: str) -> None:
+    """Raises UsageError unless torch can use the device `--device` names ('auto': SB3's choice, CUDA if any)."""
+    import torch
+
+    if text == "auto":
+        return
+    try:
+        device = torch.device(text)
+    except (RuntimeError, ValueError, TypeError) as error:
+        raise UsageError(
+            f"--device must be auto or a torch device such as cpu, cuda or cuda:1; got {text!r} ({_first_line(error)})"
+        ) from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError(f"--device {text}: torch sees no CUDA device here (torch.cuda.is_available() is False)")
+    try:
+        torch.zeros(1, device=device)
+    except Exception as error:  # noqa: BLE001 - torch raises RuntimeError, AssertionError, ... for an unusable device
+        raise UsageError(f"--device {text}: torch cannot use it here ({_first_line(error)})") from None
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 VALIDATION_EPISODES = 32
@@ -210,9 +268,10 @@ def _main(command: str, argv: list[str] | None) -> int:
     import stable_baselines3
     import torch
 
+    check_device(args.device)
     torch.set_num_threads(args.torch_threads)
 
-    lock_folder(pathlib.Path(args.out))
+    claim_run_folder(pathlib.Path(args.out), command, overwrite=args.overwrite, resume=args.eval_only)
     log = RunLog(pathlib.Path(args.out))
     key = jax.random.PRNGKey(args.seed)
     results, robust, training = {}, {}, {}

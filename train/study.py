@@ -42,15 +42,16 @@ from quadsim_jax.config import EnvConfig
 from quadsim_jax.controllers import CONTROLLERS
 from quadsim_jax.evaluation import statistics
 from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
-from train import distributed, flags, study_report, trainers
+from train import distributed, flags, study_cache, study_report, trainers
 from train.cli import (
     HelpFormatter,
     Parser,
     UsageError,
-    lock_folder,
+    claim_run_folder,
     read_json,
     run_folder,
     run_main,
+    set_resume_advice,
     split_list,
     write_json,
 )
@@ -147,21 +148,46 @@ RUN_FLAGS = (  # a trainer's own run settings, which the study sets for every tr
 )
 
 
+def asks_for_help(parser: argparse.ArgumentParser, tokens: list[str]) -> bool:
+    """Whether `parser` would take one of `tokens` for its help flag, which prints the help and exits: -h,
+    --help or an abbreviation of it that names no other flag (argparse takes unique prefixes)."""
+    options = [option for action in parser._actions for option in action.option_strings]
+    for token in tokens:
+        if token == "--":  # all that follows is positional
+            return False
+        name = token.split("=", 1)[0]
+        if name == "-h" or (name.startswith("-h") and not name.startswith("--")):  # -h alone or in a cluster
+            return True
+        if name.startswith("--") and len(name) > 2 and [o for o in options if o.startswith(name)] == ["--help"]:
+            return True
+    return False
+
+
 def run_config(algo: str, args, train_args: list[str]) -> RunConfig:
     """`algo`'s run config: its defaults, `train_args` (flags of `python -m train <algo>`) and the study's seeds;
-    raises UsageError for a bad flag or one of the run's own settings, which the study sets."""
-    given = [name for name in RUN_FLAGS if name in flags.given_flags(algo, train_args)]
+    raises UsageError for a bad flag, a request for help (which would print it and exit) or one of the run's own
+    settings, which the study sets."""
+    parser = flags.build_parser(algo)
+    if asks_for_help(parser, train_args):
+        raise UsageError(
+            f"--train-args {algo}: -h/--help would print the trainer's help and stop the study; run "
+            f"python -m train {algo} --help for it"
+        )
+    try:
+        given = [name for name in RUN_FLAGS if name in flags.given_flags(algo, train_args)]
+    except UsageError as error:
+        raise UsageError(f"--train-args {algo}: {error}") from None
     if given:
         names = ", ".join("--" + name.replace("_", "-") for name in given)
         raise UsageError(f"--train-args must leave the run's own settings to the study; {algo}'s sets {names}")
-    config = flags.run_config(algo, flags.build_parser(algo).parse_args(train_args))
+    config = flags.run_config(algo, parser.parse_args(train_args))
     config = config.replace(run={"seed": args.seed, "seeds": args.seeds})
     try:
         config = config.validate(jax.local_device_count())
         driver.check_memory(config, distributed.share_size(config.run.seeds))
-        return config
     except (TypeError, ValueError) as error:
         raise UsageError(f"--train-args {algo}: {error}") from None
+    return config
 
 
 def train_algo(config: RunConfig, args, folder: pathlib.Path) -> dict[str, Any] | None:
@@ -171,7 +197,9 @@ def train_algo(config: RunConfig, args, folder: pathlib.Path) -> dict[str, Any] 
     Every process trains its share; process 0 (which alone decides whether to reuse) returns the metrics, the
     other processes None."""
     if distributed.broadcast((folder / "metrics.json").is_file()):
-        return read_json(folder / "metrics.json") if distributed.is_main() else None
+        if not distributed.is_main():
+            return None
+        return study_cache.training_metrics(folder / "metrics.json")
     devices = len(driver.local_devices(config.trainer.max_devices_per_host))
     options = flags.RunOptions(str(folder), str(folder), args.compilation_cache, devices)  # goes on if unfinished
     trainers.start_run_folder(folder, config, options)
@@ -222,7 +250,8 @@ def battery(name: str, agent, args, folder: pathlib.Path, episodes: Battery) -> 
     in one program per variant), cached in `folder/<name>.json`."""
     path = folder / f"{name}.json"
     if path.is_file():
-        return read_json(path)
+        needed = {*METRICS, *map(table3_key, METRICS)}
+        return study_cache.battery(path, episodes.names, needed, args.episodes)
     key = jax.random.PRNGKey(args.eval_seed)
     where = {"variants": episodes.variants, "env_kwargs": episodes.env_kwargs}
     if isinstance(agent, list):
@@ -327,7 +356,7 @@ def main(command: str = "study", argv: list[str] | None = None) -> int:
 def _main(command: str, argv: list[str] | None) -> int:
     args = build_parser(command).parse_args(argv)
     with distributed.session(args):  # before anything starts JAX
-        return _run(command, args)
+        return _run(command, args, argv)
 
 
 def scenario_config(config: RunConfig, scenario: scenarios.Scenario) -> RunConfig:
@@ -393,8 +422,9 @@ def default_controllers(scenarios_flag: str | None) -> str:
     return CONTROLLER_DEFAULTS if scenarios_flag is None else f"{CONTROLLER_DEFAULTS},NMPC"
 
 
-def _run(command: str, args) -> int:
-    args.controllers = args.controllers or default_controllers(args.scenarios)
+def _run(command: str, args, argv: list[str] | None = None) -> int:
+    if args.controllers is None:  # not given; an empty one ('' or 'none') selects no classical controller
+        args.controllers = default_controllers(args.scenarios)
     algos = split_list(args.algos)
     controllers = split_list(args.controllers)
     if any(a not in ALGORITHMS for a in algos):
@@ -407,6 +437,12 @@ def _run(command: str, args) -> int:
         raise UsageError(
             f"--seeds and --episodes must be at least 2 for an interval; got {args.seeds}, {args.episodes}"
         )
+    try:  # every agent's battery, before anything trains
+        evaluation.check_memory(args.episodes, args.seeds, advice="lower --episodes or --seeds")
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    flags.check_seed(args.seed, "--seed", args.seeds, "each of the --seeds trainings needs a 32-bit key of its own")
+    flags.check_seed(args.eval_seed, "--eval-seed")
     chosen = chosen_scenarios(args.scenarios)
     train_args: dict[str, list[str]] = {a: [] for a in algos}
     for item in args.train_args:
@@ -431,7 +467,9 @@ def _run(command: str, args) -> int:
                 clock.tick()
         clock.say("done; process 0 evaluates the agents and writes the study")
         return 0
-    lock_folder(out)
+    claim_run_folder(out, command, resume=True, can_overwrite=False)
+    again = [*(argv or []), *([] if args.out else ["--out", str(out)])]
+    set_resume_advice(f"python -m train {command} {shlex.join(again)} goes on where it stopped")
     clock = Clock(len(chosen) * (2 * len(algos) + len(set([BASELINE, *controllers]))))
     results = {
         s.name: study_scenario(Battery.of(s), configs[s.name], args, controllers, folders[s.name], clock)

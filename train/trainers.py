@@ -21,13 +21,16 @@ from quadsim_jax.agents.configs import SECTIONS, RunConfig
 from quadsim_jax.evaluation import figures
 from train import distributed, flags
 from train.cli import (
+    MARKER,
     TrainingDiverged,
     UsageError,
     claim_run_folder,
     read_json,
     relative,
     run_folder,
+    run_kind,
     run_main,
+    set_resume_advice,
     write_json,
 )
 from train.run_log import Progress, RunLog, consecutive
@@ -59,7 +62,8 @@ def train_population(
     every evaluation, from which a rerun of the same seeds and config goes on."""
     devices = len(driver.local_devices(config.trainer.max_devices_per_host))
     path = None if snapshots is None else snapshots / f"{_seeds_name(seeds)}.npz"
-    tag = {"config": config.to_dict(), "seeds": seeds, "devices": devices}
+    trained = config.replace(run={"eval_episodes": 0})  # what the snapshot's arrays depend on: not the evaluation
+    tag = {"config": trained.to_dict(), "seeds": seeds, "devices": devices}
     start = None
     if path is not None and path.is_file():
         try:
@@ -117,7 +121,7 @@ def start_run_folder(out: pathlib.Path, config: RunConfig, options: flags.RunOpt
     """On process 0: claims `out` (locked, refused if it holds a run unless overwriting or resuming it) and
     writes `config.json` (the run config) and `run.json` (its options, the process count and the versions)."""
     if distributed.is_main():
-        claim_run_folder(out, overwrite=options.overwrite, resume=options.resume == str(out))
+        claim_run_folder(out, config.algo, overwrite=options.overwrite, resume=options.resume == str(out))
         write_json(out / "config.json", config.to_dict())
         manifest = {**options.manifest(), "processes": distributed.process_count()}
         write_json(out / "run.json", manifest)
@@ -330,16 +334,19 @@ def _main(command: str, argv: list[str]) -> int:
 def _run(command: str, args, given: set[str]) -> int:
     config, options = flags.resolve(command, args, jax.local_device_count())
     initial = None
-    if options.resume is not None and (pathlib.Path(options.resume) / "run.json").is_file():
+    resumed = None if options.resume is None else pathlib.Path(options.resume)
+    if resumed is not None and (run_kind(resumed) is not None or (resumed / "run.json").is_file()):
         config, options = _continuing(command, config, options, given)
     elif options.resume is not None:
         initial = _initial_params(command, config, options.resume)
     try:
         driver.check_memory(config, distributed.share_size(config.run.seeds))
+        check_evaluation_memory(config)
     except ValueError as error:
         raise UsageError(str(error)) from None
     out = pathlib.Path(distributed.broadcast(str(run_folder(options.out, command))))  # process 0's folder
     start_run_folder(out, config, options)
+    set_resume_advice(f"python -m train {command} --resume {out} goes on from its last snapshot")
     flags.use_compilation_cache(options.compilation_cache)
     start = time.perf_counter()
     summary = train_and_evaluate(config, out, initial)
@@ -349,18 +356,36 @@ def _run(command: str, args, given: set[str]) -> int:
     return 0
 
 
+RESTORE_CONFIG = "restore the run's config.json (every checkpoint holds a copy, run_config.json) or start a new run"
+EVALUATION_SETTINGS = {("run", "eval_episodes")}  # what a resumed run may change: it trains nothing
+
+
+def check_evaluation_memory(config: RunConfig, paper_test: bool = True) -> None:
+    """Raises ValueError, before training, if the evaluation after it cannot fit here: the paper's test of every
+    seed's final and best checkpoints (`paper_test`) and the robust test of `run.eval_episodes` episodes."""
+    seeds, episodes = config.run.seeds, config.run.eval_episodes
+    if paper_test:
+        evaluation.check_memory(1, 2 * seeds, advice="train fewer --seeds", robust=False)
+    if episodes:
+        evaluation.check_memory(episodes, seeds, advice="lower --eval-episodes (--resume takes another value)")
+
+
 def _continuing(command: str, config: RunConfig, options: flags.RunOptions, given: set[str]):
     """`--resume RUN_FOLDER`: the config and options that continue that unfinished run in place, from its
     snapshots; raises UsageError for a finished run, another algorithm, or flags that change its config."""
     folder = pathlib.Path(options.resume).absolute()
     if options.out is not None and pathlib.Path(options.out).absolute() != folder:
         raise UsageError(f"--resume {folder} continues that run in place; drop --out or give the same folder")
+    if run_kind(folder) is None:
+        raise UsageError(f"--resume {folder} is not a run folder this package wrote (no {MARKER}); nothing to continue")
     if (folder / "metrics.json").is_file():
         raise UsageError(f"--resume {folder} is a finished run; nothing to continue (--overwrite retrains it)")
+    path = folder / "config.json"
+    data = read_json(path, advice=RESTORE_CONFIG)
     try:
-        stored = RunConfig.from_dict(read_json(folder / "config.json"))
+        stored = RunConfig.from_dict(data).validate(jax.local_device_count())
     except (TypeError, ValueError) as error:
-        raise UsageError(f"--resume {folder / 'config.json'}: {error}") from None
+        raise UsageError(f"--resume {path}: {error}; {RESTORE_CONFIG}") from None
     if stored.algo != command:
         raise UsageError(
             f"--resume {folder} holds a run of {stored.algo}; continue it with python -m train {stored.algo}"
@@ -370,11 +395,13 @@ def _continuing(command: str, config: RunConfig, options: flags.RunOptions, give
         name
         for section in SECTIONS
         for name in {*new[section], *old[section]} & given
-        if new[section].get(name) != old[section].get(name)
+        if new[section].get(name) != old[section].get(name) and (section, name) not in EVALUATION_SETTINGS
     )
     if changed:
         names = ", ".join("--" + name.replace("_", "-") for name in changed)
         raise UsageError(f"--resume {folder} continues that run with its own config; {names} would change it")
+    evaluation = {name: getattr(config.run, name) for section, name in EVALUATION_SETTINGS if name in given}
+    stored = stored.replace(run=evaluation)
     return stored, options._replace(out=str(folder), resume=str(folder))
 
 

@@ -149,18 +149,64 @@ def verify(folder: pathlib.Path) -> None:
             raise ValueError(f"{file} does not match its checksum in {CHECKSUM_FILE}: the checkpoint is damaged")
 
 
+SEARCH_DEPTH = 4  # a run folder holds checkpoint/seed<S>/{final,best}/<step:012d>/network_config.json
+
+
+def is_staging(path: str | pathlib.Path) -> bool:
+    """Whether `path` is a folder `save` builds a checkpoint in before renaming it: `.<step>.<pid>.tmp`."""
+    name = pathlib.Path(path).name
+    return name.startswith(".") and name.endswith(".tmp")
+
+
+def _search(path: pathlib.Path, depth: int = SEARCH_DEPTH) -> list[pathlib.Path]:
+    """The checkpoint folders (holding `CONFIG_FILE`) at most `depth` levels below `path`: a bounded walk that
+    follows no symbolic link and skips hidden folders (a staging folder of `save` among them)."""
+    found, level = [], [path]
+    for _ in range(depth):
+        below = []
+        for folder in level:
+            try:
+                entries = list(os.scandir(folder))
+            except OSError:  # unreadable (permissions) or gone meanwhile
+                continue
+            for entry in entries:
+                try:
+                    if entry.name.startswith(".") or not entry.is_dir(follow_symlinks=False):
+                        continue
+                except OSError:
+                    continue
+                child = pathlib.Path(entry.path)
+                (found if os.path.isfile(child / CONFIG_FILE) else below).append(child)  # False if unreadable
+        level = below
+    return sorted(found)
+
+
 def resolve(path: str | pathlib.Path) -> pathlib.Path:
     """The checkpoint folder at `path`: itself, the latest step under it, or the one run inside a run folder.
 
     A training run keeps `checkpoint/seed<S>/final` and `.../best`; a run or seed folder resolves to `final`.
-    A run folder of several seeds holds several runs: name one (`<run>/checkpoint/seed0`).
+    A run folder of several seeds holds several runs: name one (`<run>/checkpoint/seed0`). The search goes at
+    most `SEARCH_DEPTH` levels down (a run folder's checkpoints), follows no symbolic link and skips hidden
+    folders; a staging folder of an unfinished `save` (`.<step>.<pid>.tmp`) is never picked, and naming one
+    (or the step folder inside it) is a ValueError.
     """
     path = pathlib.Path(path).absolute()
+    if is_staging(path) or is_staging(path.parent):
+        staging = path if is_staging(path) else path.parent
+        raise ValueError(
+            f"path is inside {staging.name}, the staging folder of an unfinished save (a checkpoint is written "
+            f"there, then renamed to its step's folder); name a finished checkpoint; got {path}"
+        )
+    if not path.exists():
+        raise ValueError(f"path must be a checkpoint folder or a folder holding one; got {path}, which does not exist")
     if (path / CONFIG_FILE).is_file():
         return path
-    found = sorted(p.parent for p in path.rglob(CONFIG_FILE)) if path.is_dir() else []
+    found = _search(path) if path.is_dir() else []
     if not found:
-        raise ValueError(f"path must be a checkpoint folder (holding {CONFIG_FILE}) or contain one; got {path}")
+        raise ValueError(
+            f"path must be a checkpoint folder (holding {CONFIG_FILE}) or contain one at most {SEARCH_DEPTH} "
+            f"levels down (a run folder: checkpoint/seed<S>/final/<step>); got {path}"
+        )
     runs = sorted({folder.parent for folder in found})
     finals = [run for run in runs if run.name == "final"]
     if len(runs) > 1 and len(finals) == 1 and all(run.parent == finals[0].parent for run in runs):

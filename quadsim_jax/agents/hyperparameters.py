@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 LR_SCHEDULES = ("NONE", "ADAPTIVE_KL")
 MAX_STEPS = 2**31 - 1  # env steps per seed: the trainers count them in int32
 MAX_SCALE = 1e6  # the largest learning rate or reward scaling accepted
+BUDGET_TOLERANCE = 0.05  # how far the whole updates a run trains may be from its num_timesteps
 
 
 def setting(default: Any, help: str, **metadata: Any) -> Any:
@@ -100,6 +101,15 @@ class TrainerConfig:
             raise ValueError(
                 f"num_timesteps must train at most {MAX_STEPS:,d} env steps per seed (its step counter is int32); "
                 f"got {self.num_timesteps:,d}"
+            )
+        planned = self.total_steps
+        if abs(planned - self.num_timesteps) > BUDGET_TOLERANCE * self.num_timesteps:
+            unit = self.num_epochs * self.steps_per_update
+            raise ValueError(
+                f"num_timesteps {self.num_timesteps:,d} would train {planned:,d} env steps: training runs whole "
+                f"updates, {self.num_epochs} evaluation interval(s) of updates of {self.steps_per_update:,d} steps, "
+                f"so give a num_timesteps within {BUDGET_TOLERANCE:.0%} of a multiple of {unit:,d} "
+                "(or fewer num_evals, or smaller updates)"
             )
         if self.max_devices_per_host < 0:
             raise ValueError(f"max_devices_per_host must be >= 0 (0: all devices); got {self.max_devices_per_host}")

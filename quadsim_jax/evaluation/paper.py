@@ -23,13 +23,15 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from quadsim_jax import memory
 from quadsim_jax import variants as variants_lib
-from quadsim_jax.env import QuadSimEnv
+from quadsim_jax.env import ACTION_SIZE, QuadSimEnv
 from quadsim_jax.evaluation import metrics as metrics_lib
 from quadsim_jax.evaluation.tables import summarize
-from quadsim_jax.rollout import Policy, Trajectory, rollout
+from quadsim_jax.rollout import Policy, Trajectory, rollout, stateless
 from quadsim_jax.variants import make_paper_eval
 
 ALL_VARIANTS = variants_lib.NAMES
@@ -137,6 +139,33 @@ def evaluate_robust_population(
     envs = robust_envs(variants, **(env_kwargs or {}))
     programs = _kept_programs(f"robust {_checked(num_episodes)}", policy_of, tuple(envs), num_steps, env_kwargs)
     return _run(envs, key, _population(policy_of, num_steps), 1, num_episodes, params, programs=programs)
+
+
+def memory_needed(
+    num_episodes: int = 1,
+    members: int = 1,
+    variants=ALL_VARIANTS,
+    num_steps: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    robust: bool = True,
+) -> int:
+    """A lower bound of the bytes an evaluation of `members` policies holds: their recorded episodes,
+    `num_episodes` per variant of the robust test (`robust`) or one of the paper's, every variant's kept."""
+    envs = (robust_envs if robust else paper_envs)(variants, **(env_kwargs or {}))
+    zero = stateless(lambda obs: jnp.zeros(obs.shape[:-1] + (ACTION_SIZE,), obs.dtype))
+    per_episode = sum(
+        memory.tree_bytes(jax.eval_shape(lambda k, env=env: rollout(env, zero, k, num_steps)[0], jax.random.PRNGKey(0)))
+        for env in envs.values()
+    )
+    return int(members) * int(num_episodes) * per_episode
+
+
+def check_memory(num_episodes: int, members: int = 1, advice: str = "run fewer episodes", **settings: Any) -> None:
+    """Raises ValueError, before anything runs, if the robust test of `num_episodes` episodes (`memory_needed`,
+    `settings` its other arguments) cannot fit here; `advice` names the setting to lower."""
+    needed = memory_needed(num_episodes, members, **settings)
+    what = f"evaluating {members:,d} polic{'y' if members == 1 else 'ies'} on {num_episodes:,d} episodes per variant"
+    memory.check_fits(needed, what, advice)
 
 
 def members(results: dict[str, EvalResult]) -> list[dict[str, EvalResult]]:

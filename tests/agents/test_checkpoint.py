@@ -1,6 +1,7 @@
 """Checkpoint round trip: the loaded policy acts exactly like the saved networks, normaliser included."""
 
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -222,3 +223,29 @@ def test_population_like_is_what_the_saved_checkpoints_load_as(tmp_path, algo):
     for row in range(2):
         params = jax.tree.map(lambda x, i=row: x[i], loaded)
         np.testing.assert_array_equal(actions(policy_of, params), actions(loaded_policy_of, params))
+
+
+def test_resolve_searches_a_run_folders_depth_skipping_staging_hidden_and_linked_folders(tmp_path):
+    _, params = _params("apg", jax.random.PRNGKey(1))
+    run = tmp_path / "run"
+    final = checkpoint.save(run / "checkpoint" / "seed0" / "final", 9, params, CONFIGS["apg"])
+    shutil.copytree(final, run / "checkpoint" / "seed0" / "best" / final.name)
+    staging = final.parent / f".{10:012d}.999.tmp"  # what `save` builds before renaming: a later, unfinished step
+    shutil.copytree(final, staging / f"{10:012d}")
+    assert checkpoint.resolve(run) == checkpoint.resolve(run / "checkpoint") == final  # never the staging folder
+    for unfinished in (staging, staging / f"{10:012d}"):
+        with pytest.raises(ValueError, match=r"staging folder of an unfinished save"):
+            checkpoint.load(unfinished)
+    deeper = tmp_path / "deeper"  # a run folder one level further down than a run folder's checkpoints lie
+    shutil.copytree(run / "checkpoint", deeper / "runs" / "checkpoint")
+    (tmp_path / "hidden" / ".cache").mkdir(parents=True)
+    shutil.copytree(final, tmp_path / "hidden" / ".cache" / final.name)
+    (tmp_path / "linked").mkdir()
+    (tmp_path / "linked" / "to_run").symlink_to(run, target_is_directory=True)
+    for folder in (deeper, tmp_path / "hidden", tmp_path / "linked"):
+        with pytest.raises(ValueError, match="at most 4 levels down"):
+            checkpoint.resolve(folder)
+    assert checkpoint.resolve(deeper / "runs") == deeper / "runs" / "checkpoint" / "seed0" / "final" / final.name
+    assert checkpoint.resolve(tmp_path / "linked" / "to_run") == tmp_path / "linked" / "to_run" / final.relative_to(run)
+    with pytest.raises(ValueError, match="does not exist"):
+        checkpoint.resolve(tmp_path / "missing")

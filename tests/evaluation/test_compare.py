@@ -2,6 +2,7 @@
 
 import csv
 import math
+import shutil
 
 import jax.numpy as jnp
 import numpy as np
@@ -55,6 +56,12 @@ def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
         (["--t-end", "nan"], "--t-end: t_end must be finite"),
         (["--checkpoint", "PID=/nonexistent/run"], "the name 'PID' is taken"),
         (["--controllers", "LQR", "--checkpoint", "LQR=/nonexistent"], "the name 'LQR' is taken"),
+        (["--seed", str(2**70)], "--seed must be in [0, 2**32 - 1]"),  # was an OverflowError
+        (["--seed", str(2**32)], "--seed must be in [0, 2**32 - 1]"),  # was the key of --seed 0
+        (["--seed", "-1"], "--seed must be in [0, 2**32 - 1]"),
+        (["--timing-repeats", "0"], "--timing-repeats must be at least 1"),
+        (["--robust", str(2**70)], "lower --robust"),
+        (["--checkpoint", "/"], "at most 4 levels down"),  # a bounded search, not a walk through /proc
     ],
 )
 def test_compare_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
@@ -63,6 +70,29 @@ def test_compare_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err
     assert not out.exists()
+
+
+def test_checkpoint_specs_take_an_existing_path_whole_and_split_others_at_the_first_equals(tmp_path, monkeypatch):
+    import jax
+
+    from quadsim_jax.agents import checkpoint
+    from tests.agents.test_checkpoint import CONFIGS, _params
+
+    run = tmp_path / "lr=3e-4"  # a folder name holding '='
+    params = _params("apg", jax.random.PRNGKey(0))[1]
+    final = checkpoint.save(run / "checkpoint" / "seed0" / "final", 9, params, CONFIGS["apg"])
+    monkeypatch.chdir(tmp_path)
+    assert compare.split_checkpoint_spec("lr=3e-4") == ("lr=3e-4", "lr=3e-4")  # an existing path, named by itself
+    assert compare.split_checkpoint_spec("mine=lr=3e-4") == ("mine", "lr=3e-4")
+    assert compare.split_checkpoint_spec("a/b") == ("b", "a/b")
+    assert compare.split_checkpoint_spec("=lr=3e-4") == ("lr=3e-4", "lr=3e-4")
+    assert set(compare.load_checkpoints(["lr=3e-4", f"mine={run}"])) == {"lr=3e-4", "mine"}
+    staging = final.parent / f".{10:012d}.999.tmp"  # a save killed before its rename
+    shutil.copytree(final, staging / f"{10:012d}")
+    assert set(compare.load_checkpoints([str(run)])) == {"lr=3e-4"}  # the finished step, not the staging one
+    for spec in (str(staging), f"half={staging / f'{10:012d}'}"):
+        with pytest.raises(compare.UsageError, match="--checkpoint .*staging folder of an unfinished save"):
+            compare.load_checkpoints([spec])
 
 
 def test_zero_policy_step_test_has_closed_form_reward():

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax.agents import checkpoint
-from train import trainers
+from train import cli, trainers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 * 16 * 40), "--t-end", "1.0"]
@@ -38,11 +38,12 @@ def _final_params(out: pathlib.Path):
 def test_a_rerun_into_a_run_folder_is_refused_unless_asked_to_overwrite(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
+    cli.mark_run(out, "ppo")
     (out / "run.json").write_text("{}")
     (out / "metrics.json").write_text("{}")
     assert trainers.main("ppo", ["--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "holds a finished run; --overwrite replaces it" in err
+    assert err.count("\n") == 1 and "holds a finished ppo run; --overwrite replaces it" in err
     (out / "metrics.json").unlink()
     assert trainers.main("apg", ["--out", str(out), "--resume", str(out)]) == 2
     assert "config.json" in capsys.readouterr().err  # an unfinished run without its config cannot go on
@@ -50,7 +51,7 @@ def test_a_rerun_into_a_run_folder_is_refused_unless_asked_to_overwrite(tmp_path
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     assert trainers.main("ppo", ["--out", str(other), "--overwrite"]) == 2
-    assert "holds files that are not a run" in capsys.readouterr().err
+    assert "holds files that are not a run of this package" in capsys.readouterr().err
     assert (other / "notes.txt").read_text() == "mine"
     afile = tmp_path / "afile"
     afile.write_text("")
@@ -76,7 +77,10 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_runs(tmp_path, c
     finally:
         holder.kill()
         holder.wait()
-    assert trainers.main("apg", [*APG, "--num-timesteps", "512", "--out", str(out)]) == 0  # the kernel freed it
+    tiny = ["--num-timesteps", "512", "--num-evals", "3"]
+    assert trainers.main("apg", [*APG, *tiny, "--out", str(out)]) == 0  # the kernel freed it
+    unlisted = {p.name for p in out.iterdir()} - {p.name for p in cli.run_outputs(out, "apg")} - {cli.LOCK_FILE}
+    assert not unlisted, f"--overwrite would leave {unlisted} behind: add them to cli.RUN_OUTPUTS"
 
 
 @pytest.mark.slow
@@ -117,7 +121,8 @@ def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_neve
     shutil.move(killed, moved)  # paths inside a run folder are relative: a moved folder still loads
     for a, b in zip(jax.tree.leaves(_final_params(whole)), jax.tree.leaves(_final_params(moved)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert trainers.main("apg", [*APG, "--out", str(moved), "--overwrite", "--num-timesteps", "512"]) == 0
+    tiny = ["--num-timesteps", "512", "--num-evals", "3"]
+    assert trainers.main("apg", [*APG, "--out", str(moved), "--overwrite", *tiny]) == 0
     assert json.loads((moved / "config.json").read_text())["trainer"]["num_timesteps"] == 512
     assert len(list((moved / "checkpoint" / "seed0" / "final").iterdir())) == 1  # the old run's step is gone
 
@@ -125,6 +130,7 @@ def test_a_killed_run_resumes_from_its_snapshot_to_the_very_params_of_a_run_neve
 def test_resume_refuses_flags_that_would_change_the_run(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
+    cli.mark_run(out, "apg")
     (out / "run.json").write_text("{}")
     from quadsim_jax.agents.configs import RunConfig
 

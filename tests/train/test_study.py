@@ -141,6 +141,16 @@ def test_a_scenario_study_adds_the_model_based_bound():
         (["--scenarios", "lag,bogus"], "--scenarios"),
         (["--scenarios", "lag,lag"], "--scenarios"),
         (["--seeds", "100000000"], "needs at least"),  # refused before anything is allocated
+        (["--algos", "none", "--controllers", ""], "nothing to study"),  # '' is no controller, not the default
+        (["--seed", str(2**32 - 1)], "--seed must be in [0, 2**32 - 5]"),  # seeds seed..seed+4 need their own keys
+        (["--seed", "-1"], "--seed must be in [0, 2**32 - 5]"),
+        (["--eval-seed", str(2**70)], "--eval-seed must be in [0, 2**32 - 1]"),  # was an OverflowError
+        (["--episodes", str(2**70)], "lower --episodes"),  # was a TypeError from XLA after LQR's paper test
+        (["--eval-seed", str(2**32)], "--eval-seed must be in [0, 2**32 - 1]"),  # was PRNGKey(0)'s battery
+        (["--train-args", "ppo=--help"], "--train-args ppo: -h/--help would print the trainer's help"),
+        (["--train-args", "ppo=-h"], "-h/--help"),
+        (["--train-args", "ppo=--hel"], "-h/--help"),  # argparse's abbreviation of --help
+        (["--train-args", "ppo=--bogus"], "--train-args ppo: unrecognized arguments: --bogus"),
     ],
 )
 def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
@@ -149,6 +159,35 @@ def test_study_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err
     assert not out.exists()
+
+
+def test_an_empty_controllers_flag_studies_no_classical_controller_and_no_flag_the_defaults(tmp_path, monkeypatch):
+    """`--controllers ''` (or 'none') is no classical agent, as for compare (LQR still runs: the P(beats LQR)
+    baseline); the flag left out is the defaults."""
+    seen = []
+
+    class Reached(Exception):
+        pass
+
+    def study_scenario(episodes, configs, args, controllers, folder, clock):
+        seen.append(controllers)
+        raise Reached
+
+    monkeypatch.setattr(study, "study_scenario", study_scenario)
+    for index, given in enumerate((["--controllers", ""], ["--controllers", "none"], [])):
+        with pytest.raises(Reached):
+            study.main("study", ["--algos", "ppo", "--out", str(tmp_path / f"s{index}"), *given])
+    assert seen == [[], [], study.CONTROLLER_DEFAULTS.split(",")]
+
+
+def test_asks_for_help_knows_argparses_abbreviations():
+    from train import flags
+
+    parser = flags.build_parser("ppo")
+    for tokens in (["-h"], ["--help"], ["--he"], ["--num-envs", "32", "--help"]):
+        assert study.asks_for_help(parser, tokens), tokens
+    for tokens in (["--num-envs", "32"], ["--", "-h"], []):
+        assert not study.asks_for_help(parser, tokens), tokens
 
 
 def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one(tmp_path):
