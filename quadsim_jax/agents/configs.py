@@ -5,21 +5,26 @@
 the training env (an `EnvConfig` and `EnvParams` overrides) and the run's seeds (`RunSettings`).
 `RunConfig.default(algo)` is what `python -m train <algo>` runs with no flags and `to_dict()` is that run's
 `config.json`. Each field's help text is its metadata, from which the CLI's flags are generated. Every field's
-type follows from its annotation: `from_dict` and `validate(devices)` check it (`check_types`) and raise ValueError
-naming the section and the field.
+type follows from its annotation: `from_dict` and `validate(devices)` check it (`quadsim_jax.agents.config_types`)
+and raise ValueError naming the section and the field.
 """
 
 from __future__ import annotations
 
-import collections
-import contextlib
 import dataclasses
-import functools
-import numbers
-import typing
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
+from quadsim_jax.agents.config_types import (
+    SEED_LIMIT,
+    check_env_params,
+    check_field_names,
+    check_param_names,
+    check_seeds,
+    check_types,
+    require_object,
+    shown,
+)
 from quadsim_jax.agents.hyperparameters import (
     LR_SCHEDULES,
     APGConfig,
@@ -30,10 +35,9 @@ from quadsim_jax.agents.hyperparameters import (
     help_text,
     setting,
 )
-from quadsim_jax.config import FIELD_RANGES, PARAM_DEFAULTS, PARAM_SHAPES, EnvConfig
+from quadsim_jax.config import EnvConfig
 
 ALGORITHMS = ("ppo", "sac", "apg")
-SEED_LIMIT = 2**32  # seeds are drawn as jax.random.PRNGKey(seed): 32 bits
 ACTIVATIONS = ("swish", "silu", "relu", "elu", "tanh", "gelu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
 BRAX_MIN_STD = 1e-3  # the floor of brax's tanh-normal std (`NormalTanhDistribution`)
@@ -51,6 +55,7 @@ __all__ = [
     "RunSettings",
     "SACConfig",
     "SACNetworkConfig",
+    "SEED_LIMIT",
     "TrainerConfig",
     "check_env_params",
     "check_seeds",
@@ -248,7 +253,7 @@ class RunConfig:
         for name, kind, article in (("env", EnvConfig, "an"), ("run", RunSettings, "a")):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"{name} must be {article} {kind.__name__}; got {type(getattr(self, name)).__name__}")
-        _check_param_names(self.env_params)
+        check_param_names(self.env_params)
         params = {k: tuple(v) if isinstance(v, (list, tuple)) else v for k, v in self.env_params.items()}
         object.__setattr__(self, "env_params", params)
 
@@ -272,7 +277,7 @@ class RunConfig:
             if name not in SECTIONS:
                 raise ValueError(f"sections must be among {', '.join(SECTIONS)}; got {name!r}")
             if name == "env_params":
-                _check_param_names(value)
+                check_param_names(value)
                 updates[name] = {**self.env_params, **value}
             elif isinstance(value, Mapping):
                 updates[name] = _replace_fields(getattr(self, name), name, value)
@@ -314,151 +319,24 @@ class RunConfig:
         section that is not an object, or a field of an unknown name or of the wrong type."""
         keys = ", ".join(["algo", *SECTIONS])
         if not isinstance(data, Mapping):
-            raise ValueError(f"a run config must be a JSON object of {keys}; got {_shown(data)}")
+            raise ValueError(f"a run config must be a JSON object of {keys}; got {shown(data)}")
         unknown = sorted(set(data) - {"algo", *SECTIONS}, key=str)
         if unknown:
             raise ValueError(f"a run config holds {keys}; got unknown keys {unknown}")
         if "algo" not in data:
             raise ValueError(f"algo is missing: a run config names its algorithm, one of {', '.join(ALGORITHMS)}")
         if not isinstance(data["algo"], str):
-            raise ValueError(f"algo must be a string, one of {', '.join(ALGORITHMS)}; got {_shown(data['algo'])}")
+            raise ValueError(f"algo must be a string, one of {', '.join(ALGORITHMS)}; got {shown(data['algo'])}")
         default = cls.default(data["algo"])
         sections = {}
         for name in SECTIONS:
             if name in data and name != "env_params":
-                _require_object(name, data[name])
+                require_object(name, data[name])
                 sections[name] = check_types(type(getattr(default, name)), data[name], name)
         config = default.replace(**sections)
         return dataclasses.replace(config, env_params=check_env_params(data.get("env_params", {})))
 
 
-def check_types(kind: type, values: Mapping[str, Any], section: str) -> dict[str, Any]:
-    """`values` of fields of the dataclass `kind`, each as its annotated type (an int as a float where a float is
-    due, a list as a tuple); raises ValueError naming `section.field` and what it allows, or an unknown field."""
-    _check_field_names(kind, section, values)
-    fields = {field.name: field for field in dataclasses.fields(kind)}
-    hints = _type_hints(kind)
-    return {
-        name: _typed(f"{section}.{name}", hints[name], value, _choices(kind, fields[name]))
-        for name, value in values.items()
-    }
-
-
-def check_env_params(params: Any) -> dict[str, Any]:
-    """EnvParams overrides, each a float or, for a field of shape (n,), a float or a tuple of n floats; raises
-    ValueError naming `env_params.<name>` for a value of another kind."""
-    _check_param_names(params)
-    checked = {}
-    for name, value in params.items():
-        shape = PARAM_SHAPES.get(name, ())
-        if _is_number(value):
-            checked[name] = float(value)
-        elif shape and isinstance(value, (list, tuple)) and len(value) == shape[0] and all(map(_is_number, value)):
-            checked[name] = tuple(float(item) for item in value)
-        else:
-            lists = f", or a list of {shape[0]} numbers" if shape else ""
-            raise ValueError(f"env_params.{name} must be a number (not a bool or a string){lists}; got {_shown(value)}")
-    return checked
-
-
-def check_seeds(seeds: Any) -> list[int]:
-    """`seeds` as a list of ints, if they are one or more distinct ints in [0, 2**32); raises ValueError naming
-    `seeds` otherwise."""
-    allowed = "one or more distinct ints in [0, 2**32), not bools (jax.random.PRNGKey(seed) keeps 32 bits)"
-    listed = None
-    if isinstance(seeds, Iterable) and not isinstance(seeds, (str, bytes, Mapping)):
-        with contextlib.suppress(TypeError):  # a 0-d array has no items
-            listed = list(seeds)
-    if listed is None:
-        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}")
-    seeds = listed
-    bad = [seed for seed in seeds if not _is_int(seed) or not 0 <= seed < SEED_LIMIT]
-    if not seeds or bad:
-        among = f", of which {_shown(bad[0])} is not" if bad else ""
-        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}{among}")
-    repeated = sorted(seed for seed, count in collections.Counter(seeds).items() if count > 1)
-    if repeated:
-        raise ValueError(f"seeds must be {allowed}; got {_shown(seeds)}, which repeats {repeated}")
-    return [int(seed) for seed in seeds]
-
-
-def _typed(where: str, hint: Any, value: Any, choices: tuple[str, ...] = ()) -> Any:
-    """`value` as type `hint` (bool, int, float, str or a tuple of one of these), or ValueError naming `where`."""
-    if typing.get_origin(hint) is tuple and typing.get_args(hint)[1:] == (...,):
-        item = typing.get_args(hint)[0]
-        allowed, items, fits = _KINDS[item]
-        if not isinstance(value, (list, tuple)) or not all(map(fits, value)):
-            raise ValueError(f"{where} must be a list of {items}, each {allowed}; got {_shown(value)}")
-        return tuple(item(entry) for entry in value)
-    allowed, _, fits = _KINDS[hint]
-    if choices:
-        allowed = f"one of {', '.join(choices)}"
-    if not fits(value) or (choices and value not in choices):
-        raise ValueError(f"{where} must be {allowed}; got {_shown(value)}")
-    return hint(value)
-
-
-@functools.cache
-def _type_hints(kind: type) -> dict[str, Any]:
-    return typing.get_type_hints(kind)
-
-
-def _choices(kind: type, field: dataclasses.Field) -> tuple[str, ...]:
-    return tuple(field.metadata.get("choices") or (FIELD_RANGES[field.name].choices if kind is EnvConfig else ()))
-
-
-def _is_int(value: Any) -> bool:
-    """An int (a bool is none) within float range, where the schedules' arithmetic takes it."""
-    return isinstance(value, numbers.Integral) and _is_number(value)
-
-
-def _is_number(value: Any) -> bool:
-    """An int or a float (a bool is none); an int only within float range."""
-    if not isinstance(value, numbers.Real) or isinstance(value, bool):
-        return False
-    try:
-        float(value)
-    except OverflowError:
-        return False
-    return True
-
-
-_KINDS: dict[type, tuple[str, str, Callable[[Any], bool]]] = {  # what a field takes, a list's items, the check
-    bool: ("true or false (a bool)", "bools", lambda value: isinstance(value, bool)),
-    int: ("an int (not a bool or a float) of magnitude below 1.8e308", "ints", _is_int),
-    float: ("a number (an int or a float, not a bool or a string) of magnitude below 1.8e308", "numbers", _is_number),
-    str: ("a string", "strings", lambda value: isinstance(value, str)),
-}
-
-
-def _shown(value: Any, limit: int = 80) -> str:
-    """`value`'s repr, cut to `limit` characters, and its type."""
-    try:
-        text = repr(value)
-    except ValueError:  # an int too long to print
-        text = "an int of many digits"
-    return f"{text if len(text) <= limit else text[: limit - 3] + '...'} ({type(value).__name__})"
-
-
-def _require_object(name: str, value: Any) -> None:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{name} must be a JSON object (its field names to values); got {_shown(value)}")
-
-
-def _check_param_names(params: Any) -> None:
-    _require_object("env_params", params)
-    unknown = sorted(set(params) - set(PARAM_DEFAULTS), key=str)
-    if unknown:
-        raise ValueError(f"env_params must name EnvParams fields ({', '.join(PARAM_DEFAULTS)}); got {unknown}")
-
-
-def _check_field_names(section: Any, name: str, values: Mapping[str, Any]) -> None:
-    known = {f.name for f in dataclasses.fields(section)}
-    unknown = sorted(set(values) - known, key=str)
-    if unknown:
-        raise ValueError(f"{name} has no field(s) {unknown}; its fields: {', '.join(sorted(known))}")
-
-
 def _replace_fields(section: Any, name: str, values: Mapping[str, Any]) -> Any:
-    _check_field_names(section, name, values)
+    check_field_names(section, name, values)
     return dataclasses.replace(section, **values)
