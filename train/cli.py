@@ -206,6 +206,7 @@ MARKER = ".quadsim-run.json"  # {"kind", "package", "version"}: a folder is a ru
 _TRAINER_OUTPUTS = (
     *("config.json", "run.json", "metrics.json", "metrics*.md", "metrics*.csv", "checkpoint", "snapshots"),
     *("tensorboard", "training_log.csv", "training_curve.png", "attitude.gif", "step_response.png", "figure2.png"),
+    "evaluation_*.json",  # a study's batteries of the run's checkpoints
 )
 _EVALUATION_OUTPUTS = ("comparison.md", "comparison.csv", "robust.md", "robust.csv", "figure2.png", "attitude_*.gif")
 RUN_OUTPUTS = {  # per kind of run, the names (glob patterns) of what it writes: all that --overwrite removes

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import pathlib
 import time
 from typing import Any
 
 import numpy as np
 
+from quadsim_jax import files
 from quadsim_jax.evaluation import statistics
 from train.tensorboard import EventWriter
 
@@ -67,12 +67,10 @@ class RunLog:
 
     def _write_csv(self) -> None:
         extra = sorted({k for row in self.rows for k in row} - set(BASE_COLUMNS))
-        temporary = self.path.with_name(f".{self.path.name}.tmp")  # renamed over the old file: never half a file
-        with open(temporary, "w", newline="") as f:
+        with files.atomic_path(self.path) as temporary, open(temporary, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=[*BASE_COLUMNS, *extra], restval="")
             writer.writeheader()
             writer.writerows(self.rows)
-        os.replace(temporary, self.path)
 
     def close(self) -> None:
         """Closes the event files."""

@@ -11,7 +11,6 @@ its computation time includes the torch forward pass, as the paper's did.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import pathlib
@@ -22,7 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from quadsim_jax import evaluation, make, memory
+from quadsim_jax import evaluation, files, make, memory
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.env import ACTION_SIZE
 from quadsim_jax.evaluation.metrics import METRICS
@@ -37,6 +36,7 @@ from train.cli import (
     run_folder,
     run_main,
     split_list,
+    write_json,
 )
 from train.run_log import RunLog, eval_summary
 
@@ -283,7 +283,8 @@ def _main(command: str, argv: list[str] | None) -> int:
             model = getattr(stable_baselines3, ALGORITHMS[algo]).load(path, device=args.device)
         else:
             model, training[algo] = train_agent(algo, args, log)
-            model.save(path)
+            with files.atomic_path(path) as temporary:  # SB3 keeps a name that has a suffix as it is
+                model.save(temporary)
             done = training[algo]
             print(f"{algo}: trained {done['timesteps']} steps in {done['train_seconds']:.1f} s")
         name = ALGORITHMS[algo]
@@ -308,8 +309,7 @@ def _main(command: str, argv: list[str] | None) -> int:
         paths += evaluation.write_tables(robust, args.out, "robust")
     log.close()
     summary_path = os.path.join(args.out, "training.json")
-    with open(summary_path, "w") as f:
-        json.dump({"settings": vars(args), "training": training}, f, indent=2)
+    write_json(pathlib.Path(summary_path), {"settings": vars(args), "training": training})
     paths.append(summary_path)
     print("wrote " + ", ".join(paths))
     return 0

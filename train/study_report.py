@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from quadsim_jax import files
 from quadsim_jax.evaluation import figures, statistics
 from quadsim_jax.evaluation.metrics import METRICS, UNITS
 
@@ -133,7 +134,7 @@ def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
         )
     if "scenarios" in study:
         lines += _scenario_sections(study["scenarios"])
-    path.write_text("\n".join(lines) + "\n")
+    files.write_text(path, "\n".join(lines) + "\n")
 
 
 WIN_PROBABILITY = 0.9  # with a paired difference whose CI excludes 0: a learned agent beats a controller

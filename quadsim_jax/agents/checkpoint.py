@@ -109,9 +109,13 @@ def save(directory: str | pathlib.Path, step: int, params: AgentParams, config: 
     folder = directory / f"{step:012d}"
     staging = directory / f".{folder.name}.{os.getpid()}.tmp"
     shutil.rmtree(staging, ignore_errors=True)
-    _brax_checkpoint.save(staging, step, stored, network, CONFIG_FILE)
-    (staging / folder.name / RUN_CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=2))
-    (staging / folder.name / CHECKSUM_FILE).write_text(json.dumps(checksums(staging / folder.name), indent=1))
+    try:
+        _brax_checkpoint.save(staging, step, stored, network, CONFIG_FILE)
+        (staging / folder.name / RUN_CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=2))
+        (staging / folder.name / CHECKSUM_FILE).write_text(json.dumps(checksums(staging / folder.name), indent=1))
+    except BaseException:  # a full disk, an interrupt: no staging folder left behind
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     if folder.exists():
         shutil.rmtree(folder)
     os.replace(staging / folder.name, folder)

@@ -136,6 +136,7 @@ def test_sb3_policy_runs_predict_under_jit_and_vmap():
 
 @pytest.mark.slow
 def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path, monkeypatch):
+    from train import cli
     from train.sb3_agents import main
 
     temp = tmp_path / "tmp"
@@ -165,6 +166,8 @@ def test_cli_trains_evaluates_and_writes_the_comparison(tmp_path, monkeypatch):
     assert all(int(r["eval_episodes"]) == 32 for r in rows) and int(rows[-1]["env_steps"]) >= 64
     assert list((out / "tensorboard" / "a2c").rglob("events.out.tfevents.*"))
     assert "A2C" in (out / "comparison.md").read_text()
+    unlisted = {p.name for p in out.iterdir()} - {p.name for p in cli.run_outputs(out, "sb3")} - {cli.LOCK_FILE}
+    assert not unlisted, f"--overwrite would leave {unlisted} behind: add them to train.cli.RUN_OUTPUTS"
     assert main("sb3", argv + ["--eval-only", "--timing-repeats", "1"]) == 0
     assert main("sb3", ["--algos", "dqn"]) == 2
 

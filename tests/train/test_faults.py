@@ -85,6 +85,7 @@ def test_compare_into_a_training_run_is_refused_and_its_own_folder_needs_overwri
     out = tmp_path / "cmp"
     assert compare.main("compare", [*PID_TEST, "--out", str(out)]) == 0
     assert cli.run_kind(out) == "compare" and (out / "figure2.png").stat().st_size > 0
+    assert {p.name for p in out.iterdir()} <= {p.name for p in cli.run_outputs(out, "compare")} | {cli.LOCK_FILE}
     capsys.readouterr()
     assert compare.main("compare", [*PID_TEST, "--out", str(out)]) == 2
     assert "holds a finished compare run; --overwrite replaces it" in _one_line(capsys.readouterr().err)
@@ -300,3 +301,25 @@ def test_run_main_turns_each_failure_into_one_line_saying_how_to_go_on(capsys):
     assert _one_line(capsys.readouterr().err) == f"error: interrupted; {cli.RERUN_ADVICE}"  # not the last command's
     with pytest.raises(RuntimeError, match="a bug"):
         cli.run_main(failing(RuntimeError("a bug")), [])
+
+
+@pytest.mark.slow
+def test_a_run_whose_evaluation_failed_is_finished_by_a_resume_with_another_evaluation(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    evaluate = trainers.evaluate_checkpoints
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out / "metrics.md"))
+
+    monkeypatch.setattr(trainers, "evaluate_checkpoints", full_disk)
+    tiny = [*APG, "--num-timesteps", "512", "--num-evals", "3", "--eval-episodes", "0"]
+    assert trainers.main("apg", [*tiny, "--out", str(out)]) == 1
+    line = _one_line(capsys.readouterr().err)
+    assert line.endswith(f"; python -m train apg --resume {out} goes on from its last snapshot"), line
+    assert not (out / "metrics.json").exists() and list((out / "snapshots").glob("*.npz"))
+    monkeypatch.setattr(trainers, "evaluate_checkpoints", evaluate)
+    assert trainers.main("apg", ["--resume", str(out), "--eval-episodes", "4"]) == 0
+    assert "resumed from the snapshot at 512 steps" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["robust_test"]["linear-deterministic"]["values"]["total_reward"]) == 4
+    assert json.loads((out / "config.json").read_text())["run"]["eval_episodes"] == 4

@@ -10,7 +10,7 @@ from quadsim_jax import make_paper_eval, rollout
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.controllers import lqr
 from tests import paper_reference as ref
-from train import study, study_report
+from train import cli, study, study_report
 
 TINY_PPO = "ppo=--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
 
@@ -43,6 +43,9 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     trained = (out / "ppo" / "metrics.json").stat().st_mtime
     assert "paper_test" not in json.loads((out / "ppo" / "metrics.json").read_text())  # evaluated once, by the study
     assert (out / "ppo" / "training_curve.png").is_file() and not (out / "ppo" / "figure2.png").exists()
+    for folder, kind in ((out, "study"), (out / "ppo", "ppo")):
+        listed = {p.name for p in cli.run_outputs(folder, kind)} | {cli.LOCK_FILE}
+        assert cli.run_kind(folder) == kind and {p.name for p in folder.iterdir()} <= listed
     capsys.readouterr()
     assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0  # resumed: nothing retrains
     assert (out / "ppo" / "metrics.json").stat().st_mtime == trained
