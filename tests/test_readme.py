@@ -2,6 +2,7 @@
 
 import pathlib
 import re
+import tempfile
 import textwrap
 
 import jax
@@ -30,8 +31,10 @@ def test_api_snippet_runs_and_its_pd_controller_reduces_the_error():
     assert np.isfinite(float(namespace["trajectory"].total_reward))
 
 
-def test_every_other_python_snippet_runs_as_written():
-    """The brax recipe needs brax's own trainers (jax < 0.10): `tests/adapters/test_brax.py` runs it there."""
+def test_every_other_python_snippet_runs_as_written(tmp_path, monkeypatch):
+    """The brax recipe needs brax's own trainers (jax < 0.10): `tests/adapters/test_brax.py` runs it there. What
+    the snippets write to temporary folders lands in the test's own."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     others = [textwrap.dedent(block) for block in blocks if "quadsim_jax.make(" not in block]
     assert others and any(BRAX_RECIPE in block for block in others)

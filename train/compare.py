@@ -84,6 +84,8 @@ def load_checkpoints(specs: list[str]) -> dict:
     policies = {}
     for spec in specs:
         name, path = split_checkpoint_spec(spec)
+        if not name:
+            raise UsageError(f"--checkpoint {spec}: a path without a folder name of its own; name it as NAME=PATH")
         if name in policies or name in CONTROLLERS:
             raise UsageError(
                 f"--checkpoint {spec}: the name {name!r} is taken (controllers and checkpoints need names of their "

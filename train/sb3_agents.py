@@ -265,8 +265,14 @@ def _main(command: str, argv: list[str] | None) -> int:
         args.timesteps = PAPER_TIMESTEPS
     algos, variants = _validate(args)
     args.out = str(run_folder(args.out, command))
-    import stable_baselines3
-    import torch
+    try:
+        import stable_baselines3
+        import torch
+    except ModuleNotFoundError as missing:
+        raise UsageError(
+            f"python -m train {command} needs Stable-Baselines3 and torch ({missing.name} is not installed): "
+            'pip install -e ".[sb3]"'
+        ) from None
 
     check_device(args.device)
     torch.set_num_threads(args.torch_threads)
