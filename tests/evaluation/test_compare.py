@@ -61,7 +61,7 @@ def test_compare_command_writes_tables_and_figure(tmp_path, capsys):
         (["--seed", "-1"], "--seed must be in [0, 2**32 - 1]"),
         (["--timing-repeats", "0"], "--timing-repeats must be at least 1"),
         (["--robust", str(2**70)], "lower --robust"),
-        (["--checkpoint", "/"], "at most 4 levels down"),  # a bounded search, not a walk through /proc
+        (["--checkpoint", "/"], "name it as NAME=PATH"),  # was a walk through /proc (the bound: test_checkpoint)
     ],
 )
 def test_compare_user_mistakes_exit_2_with_one_line(tmp_path, capsys, argv, flag):
