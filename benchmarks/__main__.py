@@ -8,7 +8,7 @@ import pathlib
 import time
 from typing import Any
 
-PARTS = ("goals", "throughput", "roofline", "paper_baseline", "sharding", "adapters", "training")
+PARTS = ("goals", "throughput", "roofline", "paper_baseline", "sharding", "adapters", "training", "export")
 # The paper-style peers: (result key, speed-up key, `vectorized`, label); the first calls solve_ivp as the
 # original QuadSim code does, the second is the leaner scalar-field restatement.
 PEERS = (
@@ -73,6 +73,10 @@ def run(quick: bool, skip=(), log=print) -> dict[str, Any]:
         results["adapters"] = _adapters(quick, log)
     if "training" not in skip:
         results["training"] = training.sweep(quick=quick, log=log)
+    if "export" not in skip:
+        from benchmarks import export
+
+        results["export"] = export.run(quick=quick, log=log)
     results["machine"]["load_average_end"] = __import__("os").getloadavg()
     return results
 

@@ -20,6 +20,7 @@ COMMANDS = {
     "compare": ("train.compare", "classical controllers and checkpoints on the paper's test (Table 3, Figure 2)"),
     "sb3": ("train.sb3_agents", "the paper's Stable-Baselines3 agents through the Gymnasium adapter"),
     "study": ("train.study", "N seeds of each learned agent against the classical controllers, with intervals"),
+    "export": ("train.export", "a checkpoint's policy as a dependency-free C function or an ONNX model"),
 }
 
 

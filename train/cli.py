@@ -218,6 +218,7 @@ RUN_OUTPUTS = {  # per kind of run, the names (glob patterns) of what it writes:
         *_EVALUATION_OUTPUTS,
         *("ppo.zip", "sac.zip", "td3.zip", "a2c.zip", "ddpg.zip", "training.json", "training_log.csv", "tensorboard"),
     ),
+    "export": ("quadsim_policy.h", "quadsim_policy.c", "libquadsim_policy.so", "quadsim_policy.onnx", "export.json"),
     "study": (
         *("study.json", "study.md", "study.png", "scenarios.png", "evaluation_settings.json", "classical"),
         *("ppo", "sac", "apg", "scenarios"),

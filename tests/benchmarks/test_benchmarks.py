@@ -1,6 +1,7 @@
 """The benchmarks run end to end (`--quick`), and their hand counts and peer env agree with independent sums."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -49,6 +50,10 @@ def test_quick_run_writes_results_and_plot(tmp_path):
     assert adapters["vector_small"]["num_envs"] == 8 and adapters["vector_small"]["env_steps_per_s"] > 0
     assert adapters["render"]["frames"] == 251 and adapters["render"]["seconds"] > 0
     assert "training" not in results
+    (export,) = results["export"]["rows"]  # a quick run: PPO's default policy
+    assert export["algo"] == "ppo" and export["flash_bytes"] > 0 and export["jax_us_per_call"] > 0
+    assert shutil.which("cc") is None or export["c_ns_per_call"] > 0
+    assert "onnx_skipped" in export or export["onnx_us_per_call"] > 0
 
 
 def test_state_bytes_per_env_match_the_fields():
