@@ -12,6 +12,7 @@ nav:
   - Run folders: run-folders.md
   - Comparison and the study: study.md
   - Adapters: adapters.md
+  - To the bench: deploy.md
   - Speed: speed.md
   - The paper and the original code: paper.md
   - API reference: reference.md
