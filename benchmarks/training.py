@@ -11,7 +11,7 @@ import time
 from typing import Any
 
 ALGORITHMS = ("ppo", "sac", "apg")
-QUICK_ARGS = ("--num-timesteps", "4096", "--num-envs", "32", "--num-evals", "2")
+QUICK_ARGS = ("--num-timesteps", "20480", "--num-envs", "32", "--num-evals", "2")  # one whole update
 
 
 def measure(

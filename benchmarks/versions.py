@@ -61,7 +61,7 @@ def _run_json(python: str, args: list[str], timeout: float) -> Any:
 
 
 QUICK_BUDGETS = {  # a few thousand env steps each: proves the path runs (tests)
-    "ppo": ["--num-timesteps", "4096", "--batch-size", "32", "--num-minibatches", "4"],
+    "ppo": ["--num-timesteps", "5120", "--batch-size", "32", "--num-minibatches", "4"],
     "sac": ["--num-timesteps", "4000", "--min-replay-size", "256", "--grad-updates-per-step", "1"],
     "apg": ["--num-timesteps", "4000", "--horizon-length", "8"],
 }

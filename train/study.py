@@ -40,9 +40,8 @@ from quadsim_jax.agents import checkpoint, driver
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.config import EnvConfig
 from quadsim_jax.controllers import CONTROLLERS
-from quadsim_jax.evaluation import statistics
-from quadsim_jax.evaluation.metrics import BOUNDS, METRICS, SIGNAL_METRICS
-from train import distributed, flags, study_cache, study_report, trainers
+from quadsim_jax.evaluation.metrics import METRICS
+from train import distributed, flags, study_cache, study_report, study_stats, trainers
 from train.cli import (
     HelpFormatter,
     Parser,
@@ -250,7 +249,7 @@ def battery(name: str, agent, args, folder: pathlib.Path, episodes: Battery) -> 
     in one program per variant), cached in `folder/<name>.json`."""
     path = folder / f"{name}.json"
     if path.is_file():
-        needed = {*METRICS, *map(table3_key, METRICS)}
+        needed = {*METRICS, *map(study_stats.table3_key, METRICS)}
         return study_cache.battery(path, episodes.names, needed, args.episodes)
     key = jax.random.PRNGKey(args.eval_seed)
     where = {"variants": episodes.variants, "env_kwargs": episodes.env_kwargs}
@@ -284,68 +283,6 @@ def battery(name: str, agent, args, folder: pathlib.Path, episodes: Battery) -> 
     folder.mkdir(parents=True, exist_ok=True)
     write_json(path, result, indent=None)
     return result
-
-
-def table3_key(metric: str) -> str:
-    """The per-episode metric the paper's Table 3 reports as `metric`: a signal metric on phi."""
-    return f"{metric}_phi" if metric in SIGNAL_METRICS else metric
-
-
-def _summary(values, metric: str) -> dict:
-    """`statistics.summary` of a metric's values, its intervals within the metric's range."""
-    return statistics.summary(values, bounds=BOUNDS[metric])
-
-
-def agent_summary(
-    kind: str, runs: dict[str, Any], baseline: dict[str, Any], train_seconds: float | None, episodes: Battery
-) -> dict:
-    """One agent's entry of study.json from its per-seed (or single) batteries and LQR's."""
-    paper = {m: _summary([p[episodes.headline][m] for p in runs["paper"]], m) for m in METRICS}
-    by_variant = {v: {m: _summary([p[v][m] for p in runs["paper"]], m) for m in METRICS} for v in episodes.names}
-    per_seed = _robust(runs, episodes)
-    over = [np.mean(s) for s in per_seed] if kind == "learned" else per_seed[0]  # the unit of the interval
-    against = paired(kind, runs, baseline, episodes)
-    return {
-        "kind": kind,
-        "variant": episodes.headline,
-        "table3_variant": episodes.table3,
-        "paper_test": paper,
-        "paper_test_by_variant": by_variant,
-        "table3": {m: _summary([p[episodes.table3][table3_key(m)] for p in runs["paper"]], m) for m in METRICS},
-        "robust": {
-            "episodes": int(per_seed[0].size),
-            "total_reward": _interval(over, BOUNDS["total_reward"]),
-            "difference_to_lqr": against["difference"],
-            "p_beats_lqr": against["p_beats"],
-            "p_beats_lqr_ci95": against["p_beats_ci95"],
-        },
-        "train_seconds": train_seconds,
-    }
-
-
-def _robust(runs: dict[str, Any], episodes: Battery) -> list[np.ndarray]:
-    """Per seed (one for a classical controller), the robust battery's total rewards over `episodes`' names."""
-    return [np.concatenate([r[v] for v in episodes.names]) for r in runs["robust"]]
-
-
-def paired(kind: str, runs: dict[str, Any], baseline: dict[str, Any], episodes: Battery) -> dict[str, Any]:
-    """An agent against a classical baseline on the paired battery: the difference of total reward (mean and t CI
-    over seeds of each seed's mean difference, or over episodes for a classical agent) and the probability of
-    beating it with its bootstrap CI over the pairs."""
-    per_seed, (base,) = _robust(runs, episodes), _robust(baseline, episodes)
-    gaps = [np.mean(s - base) for s in per_seed] if kind == "learned" else per_seed[0] - base
-    pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))
-    return {
-        "difference": _interval(gaps),
-        "p_beats": statistics.probability_of_improvement(*pairs),
-        "p_beats_ci95": list(statistics.paired_bootstrap_ci(*pairs)),
-    }
-
-
-def _interval(values, bounds: tuple[float, float] = (-np.inf, np.inf)) -> dict[str, Any]:
-    """`{"mean", "ci95"}`: the mean and Student-t 95 % CI of `values`, the interval within `bounds`."""
-    mean, low, high = statistics.mean_ci(values)
-    return {"mean": mean, "ci95": [float(np.clip(low, *bounds)), float(np.clip(high, *bounds))]}
 
 
 def main(command: str = "study", argv: list[str] | None = None) -> int:
@@ -403,16 +340,18 @@ def study_scenario(
         clock.tick()
     baseline = classical[BASELINE]
     agents = {
-        algo: {**agent_summary("learned", run, baseline, seconds[algo], episodes), "policy": policies[algo]}
+        algo: {**study_stats.agent_summary("learned", run, baseline, seconds[algo], episodes), "policy": policies[algo]}
         for algo, run in learned.items()
     }
-    agents.update({n: agent_summary("classical", classical[n], baseline, None, episodes) for n in controllers})
+    agents.update(
+        {n: study_stats.agent_summary("classical", classical[n], baseline, None, episodes) for n in controllers}
+    )
     if controllers:  # the question of a scenario: does a learned agent beat every classical controller?
         best = max(controllers, key=lambda n: agents[n]["robust"]["total_reward"]["mean"])
         for algo, run in learned.items():
             agents[algo]["robust"]["versus_best_classical"] = {
                 "agent": best,
-                **paired("learned", run, classical[best], episodes),
+                **study_stats.paired("learned", run, classical[best], episodes),
             }
     return agents, {**learned, **{n: classical[n] for n in controllers}}
 

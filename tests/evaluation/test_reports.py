@@ -14,7 +14,7 @@ from PIL import Image
 from quadsim_jax import evaluation
 from quadsim_jax.evaluation import metrics
 from tests.evaluation.synthetic import DT, synthetic
-from train.trainers import VALIDATION_CURVE_LABEL
+from train.run_evaluation import VALIDATION_CURVE_LABEL
 
 
 def _result(trajectory):

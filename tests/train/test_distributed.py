@@ -137,7 +137,8 @@ def test_a_missing_process_is_named_in_one_line_within_the_startup_timeout(tmp_p
 @pytest.mark.slow
 def test_a_dead_peer_is_reported_in_one_line_and_a_rerun_resumes_every_seed(tmp_path):
     out = tmp_path / "run"
-    argv = ["ppo", *PPO.replace("--num-evals 2", "--num-evals 4").split(), "--seeds", "2", "--out", str(out)]
+    budget = PPO.replace("--num-evals 2", "--num-evals 4").replace("20000", "23040")  # whole updates
+    argv = ["ppo", *budget.split(), "--seeds", "2", "--out", str(out)]
     argv += ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2"]
     logs = [tmp_path / f"process{i}.log" for i in range(2)]
     processes = [_start(argv, i, log) for i, log in enumerate(logs)]

@@ -18,7 +18,7 @@ from quadsim_jax.agents import snapshot
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import Snapshot
 from quadsim_jax.evaluation import figures
-from train import cli, compare, study, trainers
+from train import cli, compare, run_evaluation, study, trainers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 * 16 * 40), "--t-end", "1.0"]
@@ -306,18 +306,18 @@ def test_run_main_turns_each_failure_into_one_line_saying_how_to_go_on(capsys):
 @pytest.mark.slow
 def test_a_run_whose_evaluation_failed_is_finished_by_a_resume_with_another_evaluation(tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
-    evaluate = trainers.evaluate_checkpoints
+    evaluate = run_evaluation.evaluate_checkpoints
 
     def full_disk(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out / "metrics.md"))
 
-    monkeypatch.setattr(trainers, "evaluate_checkpoints", full_disk)
+    monkeypatch.setattr(run_evaluation, "evaluate_checkpoints", full_disk)
     tiny = [*APG, "--num-timesteps", "512", "--num-evals", "3", "--eval-episodes", "0"]
     assert trainers.main("apg", [*tiny, "--out", str(out)]) == 1
     line = _one_line(capsys.readouterr().err)
     assert line.endswith(f"; python -m train apg --resume {out} goes on from its last snapshot"), line
     assert not (out / "metrics.json").exists() and list((out / "snapshots").glob("*.npz"))
-    monkeypatch.setattr(trainers, "evaluate_checkpoints", evaluate)
+    monkeypatch.setattr(run_evaluation, "evaluate_checkpoints", evaluate)
     assert trainers.main("apg", ["--resume", str(out), "--eval-episodes", "4"]) == 0
     assert "resumed from the snapshot at 512 steps" in capsys.readouterr().out
     metrics = json.loads((out / "metrics.json").read_text())
