@@ -409,6 +409,7 @@ def _run(command: str, args, argv: list[str] | None = None) -> int:
     claim_run_folder(out, command, resume=True, can_overwrite=False)
     again = [*(argv or []), *([] if args.out else ["--out", str(out)])]
     set_resume_advice(f"python -m train {command} {shlex.join(again)} goes on where it stopped")
+    print(f"study of {', '.join([*algos, *controllers])}: results in {out}", flush=True)
     clock = Clock(len(chosen) * (2 * len(algos) + len(set([BASELINE, *controllers]))))
     results = {
         s.name: study_scenario(Battery.of(s), configs[s.name], args, controllers, folders[s.name], clock)

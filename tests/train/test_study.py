@@ -20,6 +20,7 @@ def test_tiny_study_writes_its_results_and_resumes(tmp_path, capsys):
     out = tmp_path / "study"
     argv = ["--algos", "ppo", "--seeds", "2", "--controllers", "PID,LQR", "--episodes", "3", "--out", str(out)]
     assert study.main("study", [*argv, "--train-args", TINY_PPO]) == 0
+    assert capsys.readouterr().out.startswith(f"study of ppo, PID, LQR: results in {out}\n")
     result = json.loads((out / "study.json").read_text())
     assert set(result["agents"]) == {"ppo", "PID", "LQR"}
     ppo, lqr = result["agents"]["ppo"], result["agents"]["LQR"]
