@@ -5,18 +5,23 @@ and are tested on. A classical controller is designed once on the nominal model 
 noise the sensors have (LQG's Kalman filter uses it) but not the per-episode model error, the lag, the delay or
 the motor saturation; a model-based controller may be given the structure (`structure=True`: lag, delay and
 saturation in its model, nominal parameters still).
+
+A user's own scenario runs in the study without editing the package: a `Scenario` in their module, named on the
+command line as `module:NAME` (`python -m train study --scenarios my_scenarios:GUSTY`) or `register`ed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import re
 from collections.abc import Mapping
 from typing import Any
 
 import jax.numpy as jnp
 
 from quadsim_jax.config import PARAM_DEFAULTS
-from quadsim_jax.env import QuadSimEnv
+from quadsim_jax.env import QuadSimEnv, make
 
 NOISE_SCALE = 10.0  # the noisy scenario's variances, in multiples of the paper's
 LAG_TAU = 0.03  # s, first-order actuator time constant of the lag scenario
@@ -86,23 +91,60 @@ NAMES: tuple[str, ...] = tuple(s.name for s in SCENARIOS)
 NOMINAL = "nominal"
 
 
+_REGISTERED: dict[str, Scenario] = {scenario.name: scenario for scenario in SCENARIOS}
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # a folder name on any file system
+
+
+def register(scenario: Scenario) -> Scenario:
+    """Adds a user's `scenario` to those `get`, `select` and `python -m train study --scenarios` know; returns
+    it. Raises ValueError for a name that is taken or not a plain folder name, or settings the env refuses."""
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a quadsim_jax.scenarios.Scenario; got {type(scenario).__name__}")
+    if not isinstance(scenario.name, str) or not _NAME.fullmatch(scenario.name):
+        raise ValueError(
+            f"scenario names must be letters, digits, '_', '.' or '-' (a folder's name); got {scenario.name!r}"
+        )
+    taken = _REGISTERED.get(scenario.name)
+    if taken is not None and taken != scenario:
+        raise ValueError(f"the scenario name {scenario.name!r} is taken; give yours another")
+    try:
+        make(**{"nonlinear": True, **scenario.settings})
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"scenario {scenario.name!r}: its settings are not the env's: {error}") from None
+    _REGISTERED[scenario.name] = scenario
+    return scenario
+
+
 def get(name: str) -> Scenario:
-    """The scenario called `name`; raises ValueError naming the choices."""
-    for scenario in SCENARIOS:
-        if name == scenario.name:
-            return scenario
-    raise ValueError(f"scenario must be one of {', '.join(NAMES)}; got {name!r}")
+    """The scenario called `name`, built in or registered, or the `Scenario` that `module:ATTRIBUTE` names (imported
+    and registered: a user's scenario, with no change to the package); raises ValueError naming the choices."""
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    module, colon, attribute = name.partition(":")
+    if not colon:
+        choices = ", ".join(_REGISTERED)
+        raise ValueError(f"scenario must be one of {choices}, or module:NAME of a Scenario of your own; got {name!r}")
+    try:
+        found = getattr(importlib.import_module(module), attribute)
+    except ModuleNotFoundError as missing:
+        raise ValueError(f"scenario {name!r}: no module {missing.name!r} (is it on PYTHONPATH?)") from None
+    except AttributeError:
+        raise ValueError(f"scenario {name!r}: module {module!r} has no {attribute!r}") from None
+    return register(found)
 
 
 def select(names: list[str] | tuple[str, ...] | str) -> tuple[Scenario, ...]:
-    """The named scenarios in the order given, or all of them for "all"; raises ValueError on an unknown or
-    repeated name."""
+    """The named scenarios in the order given (names or `module:NAME`s, `get`), or every one built in or
+    registered for "all"; raises ValueError on an unknown or repeated name."""
     if names == "all" or list(names) == ["all"]:
-        return SCENARIOS
+        return tuple(_REGISTERED.values())
     names = list(names)
     if not names or len(set(names)) != len(names):
         raise ValueError(f"scenarios must name each of {', '.join(NAMES)} at most once, or be 'all'; got {names}")
-    return tuple(get(name) for name in names)
+    chosen = tuple(get(name) for name in names)
+    if len({scenario.name for scenario in chosen}) != len(chosen):
+        raise ValueError(f"scenarios must name each scenario at most once; got {names}")
+    return chosen
 
 
 def nominal_design(env: QuadSimEnv, structure: bool = False) -> QuadSimEnv:

@@ -98,8 +98,9 @@ def build_parser(command: str = "study") -> argparse.ArgumentParser:
     parser.add_argument(
         "--scenarios",
         default=None,
-        help=f"scenarios beyond the paper among {', '.join(scenarios.NAMES)}, or all: each trains and evaluates "
-        "every agent on its own env (opt-in; the nominal study always runs and stays the top level)",
+        help=f"scenarios beyond the paper among {', '.join(scenarios.NAMES)}, module:NAME of a Scenario of your own, "
+        "or all: each trains and evaluates every agent on its own env (opt-in; the nominal study always runs and "
+        "stays the top level)",
     )
     parser.add_argument("--episodes", type=int, default=100, help="robust-battery episodes per variant")
     parser.add_argument(
