@@ -263,8 +263,10 @@ def test_ctrl_c_ends_in_one_line_naming_the_resume_command(tmp_path):
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and "compiling" not in process.stdout.readline():
-        pass
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        if not line or "compiling" in line:  # the end of its output: it stopped by itself
+            break
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=300)
     assert process.returncode == 130, err[-2000:]
