@@ -81,8 +81,8 @@ def _check_c(export, source: pathlib.Path, out: pathlib.Path, compiler: str) -> 
         library = export.compile_c(out, compiler)
     except RuntimeError as error:
         raise UsageError(f"the exported C does not compile cleanly with {compiler}: {error}") from None
-    check = _compare("C", export.load_c(library), export, source)
-    return {**check, **_paper_test(export, source, export.host_policy(export.load_c(library)))}
+    act = export.load_c(library)
+    return {**_compare("C", act, export, source), **_paper_test(export, source, export.host_policy(act))}
 
 
 def _paper_test(export, source: pathlib.Path, exported) -> dict:

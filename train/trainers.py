@@ -12,7 +12,7 @@ import jax
 
 from quadsim_jax.agents import apg, checkpoint, driver, ppo, sac, snapshot
 from quadsim_jax.agents.checkpoint import AgentParams
-from quadsim_jax.agents.configs import SECTIONS, RunConfig
+from quadsim_jax.agents.configs import SECTIONS, RunConfig, RunSettings
 from train import distributed, flags, run_evaluation
 from train.cli import (
     MARKER,
@@ -54,8 +54,7 @@ def train_population(
     every evaluation, from which a rerun of the same seeds and config goes on."""
     devices = len(driver.local_devices(config.trainer.max_devices_per_host))
     path = None if snapshots is None else snapshots / f"{_seeds_name(seeds)}.npz"
-    trained = config.replace(run={"eval_episodes": 0})  # what the snapshot's arrays depend on: not the evaluation
-    tag = {"config": trained.to_dict(), "seeds": seeds, "devices": devices}
+    tag = {"config": trained_part(config).to_dict(), "seeds": seeds, "devices": devices}
     start = None
     if path is not None and path.is_file():
         try:
@@ -74,6 +73,14 @@ def train_population(
             result.params, result.best_params, result.best_steps, progress.seed_histories, result.diverged
         )
     ]
+
+
+EVALUATION_SETTINGS = ("eval_episodes",)  # the run settings training does not depend on: a resume may change them
+
+
+def trained_part(config: RunConfig) -> RunConfig:
+    """`config` with its evaluation settings at their defaults: what a snapshot's arrays depend on."""
+    return config.replace(run={name: getattr(RunSettings(), name) for name in EVALUATION_SETTINGS})
 
 
 def _seeds_name(seeds: list[int]) -> str:
@@ -242,7 +249,6 @@ def _run(command: str, args, given: set[str]) -> int:
 
 
 RESTORE_CONFIG = "restore the run's config.json (every checkpoint holds a copy, run_config.json) or start a new run"
-EVALUATION_SETTINGS = {("run", "eval_episodes")}  # what a resumed run may change: it trains nothing
 
 
 def _continuing(command: str, config: RunConfig, options: flags.RunOptions, given: set[str]):
@@ -270,12 +276,12 @@ def _continuing(command: str, config: RunConfig, options: flags.RunOptions, give
         name
         for section in SECTIONS
         for name in {*new[section], *old[section]} & given
-        if new[section].get(name) != old[section].get(name) and (section, name) not in EVALUATION_SETTINGS
+        if new[section].get(name) != old[section].get(name) and not (section == "run" and name in EVALUATION_SETTINGS)
     )
     if changed:
         names = ", ".join("--" + name.replace("_", "-") for name in changed)
         raise UsageError(f"--resume {folder} continues that run with its own config; {names} would change it")
-    evaluation = {name: getattr(config.run, name) for section, name in EVALUATION_SETTINGS if name in given}
+    evaluation = {name: getattr(config.run, name) for name in EVALUATION_SETTINGS if name in given}
     stored = stored.replace(run=evaluation)
     return stored, options._replace(out=str(folder), resume=str(folder))
 
