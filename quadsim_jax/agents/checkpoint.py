@@ -26,6 +26,7 @@ import numpy as np
 from quadsim_jax import _brax_compat
 from quadsim_jax.agents import networks as network_lib
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
+from quadsim_jax.agents.types import AgentParams
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE
 from quadsim_jax.rollout import Policy, from_inference
 
@@ -44,23 +45,6 @@ _INFERENCE_FNS = {
     "sac": _sac_networks.make_inference_fn,
     "apg": network_lib.make_inference_fn,
 }
-
-
-class AgentParams(NamedTuple):
-    """A checkpoint's params: the observation normaliser's statistics, the policy's and (PPO's) the value net's."""
-
-    normalizer: Any  # brax RunningStatisticsState of (observation_size,) arrays
-    policy: Any
-    value: Any = None  # PPO's value network (for resuming); None for SAC and APG
-
-    @classmethod
-    def of(cls, stored) -> AgentParams:
-        """The params of a stored tuple `(normalizer, policy[, value])`."""
-        return cls(*stored)
-
-    def stored(self) -> tuple:
-        """The tuple a checkpoint stores: `(normalizer, policy[, value])`."""
-        return tuple(p for p in self if p is not None)
 
 
 class Checkpoint(NamedTuple):

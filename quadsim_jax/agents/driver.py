@@ -12,7 +12,7 @@ import math
 import operator
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -22,64 +22,18 @@ import optax
 from quadsim_jax import _brax_compat, memory  # noqa: F401  (_brax_compat: imported before brax)
 from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
-from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig, check_seeds
+from quadsim_jax.agents.types import DEVICE_AXIS, AgentParams, Schedule, Snapshot, Trainer, TrainResult
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, make
 from quadsim_jax.rollout import rollout, stateless
 
 # isort: split
 from brax.training.acme import running_statistics
 
-DEVICE_AXIS = "devices"
-# `init` runs once: LLVM's -O1 rather than -O3 builds PPO's and APG's in 1.2 s rather than 3.5 s on a CPU, the
-# same state to the bit. Not where `init` steps the env (SAC's replay prefill): there -O1 rounds the dynamics
-# differently in the last bit, and training carries that into another policy.
+# `init` runs once: LLVM's -O1 rather than -O3 builds PPO's and APG's faster on a CPU, the same state to the bit.
+# Not where `init` steps the env (SAC's replay prefill): there -O1 rounds the dynamics differently in the last bit,
+# and training carries that into another policy.
 FAST_INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
-
-
-class Trainer(NamedTuple):
-    """Pure functions of one seed on one device; `update` and `init` call collectives over `DEVICE_AXIS`."""
-
-    init: Callable[[jax.Array, jax.Array, AgentParams | None], Any]  # (seed key, device index, start params) -> state
-    update: Callable[[Any], tuple[Any, dict[str, jax.Array]]]  # one training step
-    evaluate: Callable[[Any, jax.Array], jax.Array]  # (state, key) -> (num_eval_envs,) total rewards
-    params: Callable[[Any], AgentParams]  # state -> the checkpoint's params
-
-
-class Schedule(NamedTuple):
-    """How many updates `train` runs: `num_epochs` epochs of `updates_per_eval` updates, each `steps_per_update`
-    env steps per seed, with an evaluation before the first epoch and after each; `init` takes `initial_steps`."""
-
-    num_epochs: int
-    updates_per_eval: int
-    steps_per_update: int
-    initial_steps: int = 0  # env steps of `init` (SAC's replay prefill)
-
-    @classmethod
-    def of(cls, config) -> Schedule:
-        """The schedule of a `quadsim_jax.agents.configs` config."""
-        return cls(config.num_epochs, config.updates_per_eval, config.steps_per_update, config.initial_steps)
-
-
-class Snapshot(NamedTuple):
-    """All `train` needs to go on after `epochs` epochs, as host arrays: a killed run resumes from one, to the bit."""
-
-    epochs: int
-    states: list[Any]  # the training states' leaves, each (devices, seeds, ...)
-    best: list[Any]  # the best-evaluated params' leaves, each (seeds, ...)
-    best_reward: list[float]
-    best_steps: list[int]
-    history: list[dict[str, Any]]
-
-
-class TrainResult(NamedTuple):
-    """What `train` returns: per seed, the final and the best-evaluated checkpoint params."""
-
-    params: list[AgentParams]
-    best_params: list[AgentParams]  # the params of each seed's best mean evaluation reward
-    best_steps: list[int]  # env steps at which each seed's best params were evaluated
-    history: list[dict[str, Any]]  # one entry per evaluation: env_steps, wall_s, eval_rewards (seeds, episodes), ...
-    diverged: list[int | None] | None = None  # per seed, the env steps by which its params turned non-finite
 
 
 def local_devices(max_devices_per_host: int = 0) -> list[jax.Device]:

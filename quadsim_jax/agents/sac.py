@@ -22,9 +22,8 @@ from flax import struct
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.agents import driver, replay
-from quadsim_jax.agents.checkpoint import AgentParams
 from quadsim_jax.agents.configs import RunConfig
-from quadsim_jax.agents.driver import DEVICE_AXIS, Trainer
+from quadsim_jax.agents.types import DEVICE_AXIS, AgentParams, Trainer
 
 # isort: split
 from brax.training import acting, gradients, types

@@ -1,4 +1,4 @@
-"""A training run's snapshot on disk: `driver.Snapshot` as one `.npz` file, written whole or not at all.
+"""A training run's snapshot on disk: `types.Snapshot` as one `.npz` file, written whole or not at all.
 
 The file holds the training states' and best params' leaves (`s<i>`, `b<i>`) and a JSON `meta` entry: the
 epochs done, best rewards and steps, the history and a `tag` (the run config, seeds and devices) that `load`
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from quadsim_jax import files
-from quadsim_jax.agents.driver import Snapshot
+from quadsim_jax.agents.types import Snapshot
 
 
 def save(path: str | pathlib.Path, snapshot: Snapshot, tag: dict[str, Any]) -> None:
