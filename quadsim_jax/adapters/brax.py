@@ -6,9 +6,8 @@ it vmaps the env and auto-resets finished episodes into genuinely new ones (new 
 parameters) through `QuadSimEnv.next_episode`, where brax's default wrapper would restore each env's first
 state forever. Time limits come from the core env and reach brax as `state.info["truncation"]`.
 
-`training_kwargs("ppo" | "sac")` is the recipe for brax's own `ppo.train(**kwargs)` / `sac.train(**kwargs)` (jax
-< 0.10, where they run): this package's default settings, training env and structured networks; `policy(make_policy,
-params)` turns what they return into a `quadsim_jax.Policy` for the paper's test.
+The recipe for brax's own trainers (this package's settings, training env and networks) is
+`quadsim_jax.agents.brax_recipe`.
 """
 
 from __future__ import annotations
@@ -21,51 +20,12 @@ import jax.numpy as jnp
 
 from quadsim_jax import _brax_compat  # noqa: F401  (imported before brax)
 from quadsim_jax.env import EnvState, QuadSimEnv, make, select
-from quadsim_jax.rollout import Policy, from_inference
 
 # isort: split
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers.training import VmapWrapper
 
 BACKEND = "quadsim"
-# The fields of this package's PPOConfig / SACConfig that brax's own `train` takes under the same name.
-TRAIN_ARGUMENTS = {
-    "ppo": (
-        "num_timesteps",
-        "num_envs",
-        "learning_rate",
-        "entropy_cost",
-        "discounting",
-        "unroll_length",
-        "batch_size",
-        "num_minibatches",
-        "num_updates_per_batch",
-        "normalize_observations",
-        "reward_scaling",
-        "clipping_epsilon",
-        "gae_lambda",
-        "max_grad_norm",
-        "num_evals",
-        "num_eval_envs",
-        "deterministic_eval",
-    ),
-    "sac": (
-        "num_timesteps",
-        "num_envs",
-        "learning_rate",
-        "discounting",
-        "batch_size",
-        "normalize_observations",
-        "reward_scaling",
-        "tau",
-        "min_replay_size",
-        "max_replay_size",
-        "grad_updates_per_step",
-        "num_evals",
-        "num_eval_envs",
-        "deterministic_eval",
-    ),
-}
 
 
 class BraxQuadSimEnv(Env):
@@ -195,38 +155,3 @@ def wrap_for_training(
 def make_brax_env(**kwargs: Any) -> BraxQuadSimEnv:
     """`quadsim_jax.make(**kwargs)` as a brax `Env`."""
     return BraxQuadSimEnv(make(**kwargs))
-
-
-def training_kwargs(algo: str, **overrides: Any) -> dict[str, Any]:
-    """Keyword arguments for brax's own `ppo.train` (algo "ppo") or `sac.train` ("sac") at this package's defaults.
-
-    The environment is `python -m train <algo>`'s training env, `wrap_env_fn` is `wrap_for_training` (auto-reset
-    into new episodes), the evaluation env is the validation battery's (random references and attitudes), and
-    `network_factory` builds the odd, per-axis policy (and SAC's per-axis critic) of `quadsim_jax.agents.networks`,
-    PPO's with its initial output scale and std floor (brax's trainer cannot freeze its normaliser).
-    The settings are `PPOConfig` / `SACConfig`'s defaults under brax's names (brax's SAC fixes its temperature's
-    rate and target entropy itself, to the same values); `overrides` replace any keyword (`seed`, `num_timesteps`).
-    """
-    from quadsim_jax.agents import checkpoint, driver
-    from quadsim_jax.agents.configs import RunConfig
-
-    if algo not in TRAIN_ARGUMENTS:
-        raise ValueError(f"algo must be one of {', '.join(TRAIN_ARGUMENTS)} (brax's own trainers); got {algo!r}")
-    config = RunConfig.default(algo)
-    env, eval_env = driver.training_envs(config)
-    kwargs = {name: getattr(config.trainer, name) for name in TRAIN_ARGUMENTS[algo]}
-    kwargs.update(
-        environment=env,
-        eval_env=eval_env,
-        episode_length=env.episode_length,
-        wrap_env_fn=wrap_for_training,
-        network_factory=checkpoint.config_network_factory(config),
-        seed=0,
-    )
-    return {**kwargs, **overrides}
-
-
-def policy(make_policy: Callable[..., Any], params: Any, deterministic: bool = True) -> Policy:
-    """The `quadsim_jax.Policy` of brax's `make_policy(params)`, as `ppo.train` and `sac.train` return them (the
-    mean action by default; a stochastic one draws its noise from the key given to `Policy.init`)."""
-    return from_inference(make_policy(params, deterministic=deterministic), deterministic)
