@@ -38,17 +38,17 @@ def test_every_other_python_snippet_runs_as_written(tmp_path, monkeypatch):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     others = [textwrap.dedent(block) for block in blocks if "quadsim_jax.make(" not in block]
     assert others and any(BRAX_RECIPE in block for block in others)
-    ran_workers = False
-    for block in (block for block in others if BRAX_RECIPE not in block):
+    needs_sb3 = [block for block in others if "stable_baselines3" in block]
+    for block in (block for block in others if BRAX_RECIPE not in block and block not in needs_sb3):
         if "import rejax" in block:
             pytest.importorskip("rejax")
-        namespace: dict = {"__name__": "__main__"}  # as a script run with python, which the snippets are
-        exec(compile(block, str(README), "exec"), namespace)
-        if "venv" in namespace:  # the SB3 worker-process example
-            assert namespace["venv"].num_envs == 4 and namespace["venv"].reset().shape == (4, 6)
-            namespace["venv"].close()
-            ran_workers = True
-    assert ran_workers
+        exec(compile(block, str(README), "exec"), {"__name__": "__main__"})  # as a script run with python
+    assert len(needs_sb3) == 1
+    pytest.importorskip("stable_baselines3")  # the `sb3` extra: CI's Python 3.11 stack runs the worker example
+    namespace: dict = {"__name__": "__main__"}
+    exec(compile(needs_sb3[0], str(README), "exec"), namespace)
+    assert namespace["venv"].num_envs == 4 and namespace["venv"].reset().shape == (4, 6)
+    namespace["venv"].close()
 
 
 def test_ci_runs_the_readme_test_command_and_the_slow_tests_it_leaves_out():

@@ -8,10 +8,12 @@ import os
 import jax
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator
 
 from quadsim_jax import files
 from quadsim_jax import variants as variants_lib
 from quadsim_jax.evaluation.metrics import AXES, SETTLING_BAND
+from quadsim_jax.evaluation.statistics import mean_ci
 from quadsim_jax.rollout import Trajectory
 
 STATE_LABELS = ("phi", "phidot", "theta", "thetadot", "psi", "psidot")
@@ -165,56 +167,54 @@ def _curve(history: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(steps), np.array(means), np.array(halves)
 
 
-def _limits(curves, skip_first: bool) -> tuple[float, float] | None:
-    lows, highs = [], []
-    for _, mean, half in curves:
-        sl = slice(1 if skip_first else 0, None)
-        pad = np.where(np.isfinite(half[sl]), half[sl], 0.0)
-        lows.append(mean[sl] - pad)
-        highs.append(mean[sl] + pad)
-    values = np.concatenate(lows + highs) if lows else np.array([])
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return None
-    return float(values.min()), float(values.max())
-
-
 def training_curve_figure(
     histories: list[list[dict]], labels: list[str], title: str, ylabel: str = "evaluation reward"
 ) -> Figure:
-    """Eval reward (mean with shaded 95 % CI) against env steps, one line per run.
+    """Eval reward against env steps, one line per run, on a log scale of the cost (-reward) when every
+    evaluation scored below zero, better upwards, so the first evaluations and the last both read.
 
-    The y-range covers the evaluations after the first; the first (of a still untrained policy) is left off the
-    scale, with a note, where it lies more than that range's height beyond it.
+    One run: its band is the 95 % CI over the evaluation's episodes. Several runs on the same steps: thin lines per
+    run and their mean with a 95 % t CI over the runs; each band is labelled with what it spans.
     """
     fig = _figure(7, 4, left=1.1, right=0.15, bottom=0.55, top=0.35)
     ax = fig.subplots()
     curves = [_curve(history) for history in histories]
+    means = np.concatenate([mean for _, mean, _ in curves]) if curves else np.array([])
+    finite = means[np.isfinite(means)]
+    log = finite.size > 0 and bool(np.all(finite < 0))
+    sign = -1.0 if log else 1.0  # plotted: the cost where the axis is logarithmic
+    aligned = len(curves) > 1 and all(np.array_equal(c[0], curves[0][0]) for c in curves)
     for index, (label, (steps, mean, half)) in enumerate(zip(labels, curves)):
-        style = _style(index)
-        ax.plot(steps, mean, marker="o", ms=3, label=label, **style)
+        style = _style(index) | ({} if len(curves) == 1 else {"lw": 0.8})
+        ax.plot(steps, sign * mean, marker="o", ms=3 if len(curves) == 1 else 2, label=label, **style)
         ok = np.isfinite(half) & np.isfinite(mean)
-        if ok.any():
-            ax.fill_between(steps, mean - half, mean + half, where=ok, color=style["color"], alpha=0.2, lw=0)
-    later = _limits(curves, skip_first=True) if all(len(c[0]) > 1 for c in curves) else None
-    off_scale = []
-    if later is not None:
-        lo, hi = later
-        span = max(hi - lo, 1e-3 * max(1.0, abs(hi)))
-        firsts = [float(c[1][0]) for c in curves if np.isfinite(c[1][0])]
-        off_scale = [v for v in firsts if not lo - span <= v <= hi + span]
-        lo = min([lo, *(v for v in firsts if v not in off_scale)])
-        hi = max([hi, *(v for v in firsts if v not in off_scale)])
-        margin = 0.08 * max(hi - lo, span)
-        ax.set_ylim(lo - margin, hi + margin)
-    if off_scale:
-        note = ", ".join(f"{v:.3g}" for v in off_scale)
-        ax.text(0.99, 0.02, f"first evaluation off the scale: {note}", transform=ax.transAxes, ha="right", fontsize=7)
-        ylabel = f"{ylabel}\n(first evaluation off the scale)"
+        if len(curves) == 1 and ok.any():
+            band = sign * (mean - half), sign * (mean + half)
+            ax.fill_between(
+                steps, *band, where=ok, color=style["color"], alpha=0.2, lw=0, label="95 % CI over the episodes"
+            )
+    if aligned:
+        stacked = np.stack([mean for _, mean, _ in curves])
+        rows = [mean_ci(column) if np.all(np.isfinite(column)) else (math.nan,) * 3 for column in stacked.T]
+        center, low, high = (np.array(values) for values in zip(*rows))
+        steps = curves[0][0]
+        ax.plot(steps, sign * center, color="black", lw=2.0, label=f"mean of {len(curves)} runs")
+        ax.fill_between(
+            steps, sign * low, sign * high, color="black", alpha=0.15, lw=0, label="95 % t CI over the runs"
+        )
+    if log:
+        ax.set_yscale("log")
+        ax.invert_yaxis()  # better (a smaller cost) upwards
+        narrow = np.log10(finite.min() / finite.max()) < 0.5  # within half a decade: label every minor tick too
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_minor_locator(LogLocator(subs=np.arange(1.0, 10.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{-v:.3g}"))
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{-v:.3g}" if narrow else ""))
+        ylabel = f"{ylabel}, log scale"
     ax.set_xlabel("env steps")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     return fig
 

@@ -114,13 +114,13 @@ class AttitudeRenderer:
         north = self.project(np.array([[0.0, 0.0, 0.0], [1.35 * (self.arm + self.rotor_radius), 0.0, 0.0]]))
         ax.plot(north[:, 0], north[:, 1], color=(0.82, 0.82, 0.82), lw=1.0)
         ax.text(north[1, 0], north[1, 1], " N", color=(0.6, 0.6, 0.6), fontsize=8, va="center")
-        ax.text(
+        ax.text(  # top right: the caption takes the foot of the frame
             0.985,
-            0.02,
+            0.985,
             "body axes: x red, y green, z blue (NED)\nfaint: reference attitude",
             transform=ax.transAxes,
             ha="right",
-            va="bottom",
+            va="top",
             fontsize=7,
             color=(0.45, 0.45, 0.45),
         )

@@ -240,3 +240,13 @@ def test_a_caption_is_written_at_the_foot_of_every_frame():
     rows = np.flatnonzero(changed.any(axis=1))
     assert rows.size and rows.min() > 0.85 * plain.shape[0]  # only the foot changed
     assert np.flatnonzero(changed.any(axis=0)).min() < 0.1 * plain.shape[1]  # from the left edge
+
+
+def test_the_caption_lies_on_empty_background_clear_of_the_legend():
+    state = np.zeros(6)
+    caption = "PPO seed 0 (final), paper's test, nonlinear-deterministic"
+    plain = AttitudeRenderer().frame(state, state, 0.0, np.zeros(3))
+    changed = np.any(plain != AttitudeRenderer(caption=caption).frame(state, state, 0.0, np.zeros(3)), axis=-1)
+    rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+    box = plain[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
+    assert np.all(box == 255), "the caption overlaps something drawn at the foot of the frame"

@@ -176,6 +176,7 @@ def test_versions_table_sets_stacks_side_by_side_with_ratios_against_the_first()
 
 @pytest.mark.slow
 def test_sb3_threads_benchmark_times_both_settings(tmp_path):
+    pytest.importorskip("stable_baselines3")
     from benchmarks import sb3_threads
 
     assert (

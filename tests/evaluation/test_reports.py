@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.stats
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
@@ -126,27 +127,37 @@ def _history(means, halves):
     return [{"env_steps": 1000 * i, "eval_mean": m, "eval_ci95": h} for i, (m, h) in enumerate(zip(means, halves))]
 
 
-def test_training_curve_leaves_an_outlying_first_point_off_the_scale():
-    histories = [
-        _history([-100.0, -2.3, -1.5, -0.96], [float("nan"), 0.1, 0.1, 0.05]),
-        _history([-90.0, -2.0, -1.2, -1.0], [float("nan"), 0.2, 0.1, 0.1]),
-    ]
-    ylabel = "validation battery reward (32 episodes)"
-    fig = evaluation.training_curve_figure(histories, ["seed 0", "seed 1"], "PPO", ylabel)
+def test_training_curve_reads_first_and_last_evaluations_on_a_log_cost_scale():
+    fig = evaluation.training_curve_figure([_history([-100.0, -2.3, -1.5, -0.96], [0.0, 0.1, 0.1, 0.05])], ["s"], "PPO")
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
-    # Later points with their CI span [-2.4, -0.91]; the first evaluations (-100, -90) are outside.
-    assert -90.0 < lo <= -2.4 and hi >= -0.91 and hi - lo < 3.0
-    assert ax.get_ylabel().startswith(ylabel) and "off the scale" in ax.get_ylabel()
-    assert any("off the scale" in text.get_text() for text in ax.texts)
-    assert len(ax.collections) == 2  # one CI band per seed
-    assert ax.get_lines()[0].get_linestyle() != ax.get_lines()[1].get_linestyle()
+    assert ax.get_yscale() == "log" and lo > hi  # the cost (-reward), smaller (better) upwards
+    assert hi <= 0.96 - 0.05 and lo >= 100.0  # every point and band inside: -100 at the foot, -0.96 at the top
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), [100.0, 2.3, 1.5, 0.96])
+    assert ax.yaxis.get_major_formatter()(10.0, 0) == "-10"  # ticks read as rewards
+    (band,) = ax.collections
+    assert band.get_label() == "95 % CI over the episodes" and ax.get_ylabel().endswith("log scale")
 
 
-def test_training_curve_keeps_a_nearby_first_point():
-    fig = evaluation.training_curve_figure([_history([-3.0, -2.3, -0.96], [0.0] * 3)], ["seed 0"], "PPO", "reward")
+def test_training_curve_of_several_runs_draws_their_mean_and_t_interval():
+    histories = [_history([-9.0, -2.0, -1.2], [0.5] * 3), _history([-7.0, -3.0, -1.0], [0.5] * 3)]
+    histories.append(_history([-8.0, -2.6, -1.1], [0.5] * 3))
+    fig = evaluation.training_curve_figure(histories, ["seed 0", "seed 1", "seed 2"], "PPO")
     ax = fig.axes[0]
-    assert ax.get_ylim()[0] < -3.0 and ax.get_ylabel() == "reward" and not ax.texts
+    (band,) = ax.collections  # no per-run bands: only the mean's, over the runs
+    assert band.get_label() == "95 % t CI over the runs"
+    mean_line = next(line for line in ax.get_lines() if line.get_label() == "mean of 3 runs")
+    np.testing.assert_allclose(mean_line.get_ydata(), [8.0, 2.5333333, 1.1], rtol=1e-6)
+    last = np.array([1.2, 1.0, 1.1])
+    half = scipy.stats.t.ppf(0.975, 2) * last.std(ddof=1) / np.sqrt(3)
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert np.isclose(ys, 1.1 - half).any() and np.isclose(ys, 1.1 + half).any()
+
+
+def test_training_curve_of_positive_rewards_keeps_a_linear_scale():
+    fig = evaluation.training_curve_figure([_history([-3.0, 2.3, 4.0], [0.0] * 3)], ["seed 0"], "PPO", "reward")
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "linear" and ax.get_ylim()[0] < -3.0 and ax.get_ylabel() == "reward"
 
 
 def test_attitude_gif_frames_and_real_time_rate(tmp_path):
