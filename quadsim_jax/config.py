@@ -2,8 +2,8 @@
 
 `EnvConfig` holds what fixes shapes and control flow (hashable, static under jit); `EnvParams` holds the
 values one may vmap over, with the derived quantities (hover speed, torque, soft and hard limits) as its
-properties. `FIELD_RANGES` is the one table of what every field accepts (`ranges_markdown()` renders it),
-enforced by `quadsim_jax.validation` after the conversion to the working dtype.
+properties. What every field accepts is `quadsim_jax.field_ranges` (`FIELD_RANGES`, re-exported here), enforced
+by `quadsim_jax.validation` after the conversion to the working dtype; the conditions across fields are here.
 """
 
 from __future__ import annotations
@@ -16,93 +16,41 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from quadsim_jax.validation import (
-    RATE_INDEX,
-    FieldRange,
-    as_float64,
-    check_values,
-    format_number,
-    is_real_array_like,
-    is_real_scalar,
-    markdown_table,
-    require,
-    working_dtype,
+from quadsim_jax.field_ranges import (
+    FIELD_RANGES,
+    INTEGRATORS,
+    MAX_EPISODE_STEPS,
+    MAX_SUBSTEPS,
+    PARAM_DEFAULTS,
+    PARAM_SHAPES,
+    REFERENCE_MODES,
+    RESET_MODES,
+    TORQUE_LIMIT_RANGE,
+    check_param,
+    check_setting,
+    ranges_markdown,
 )
+from quadsim_jax.validation import ANGLE_INDEX, RATE_INDEX, require, working_dtype
 
-RESET_MODES = ("fresh", "persistent")
-REFERENCE_MODES = ("random", "random_axis", "constant")
-INTEGRATORS = ("dopri5", "rk4", "euler")
-
-ANGLE_INDEX = (0, 2, 4)
-
-MAX_SUBSTEPS = 10_000  # sim_freq / control_freq at most
-MAX_EPISODE_STEPS = 10_000_000  # keeps the step count exact in float32 (< 2**24) and in int32
-TORQUE_LIMIT_RANGE = (1e-12, 1e12)  # N m, input_cap * U_max: keeps R = r_c / U_limit^2 finite and normal
-
-
-FIELD_RANGES: dict[str, FieldRange] = {
-    # EnvConfig
-    "nonlinear": FieldRange("bool"),
-    "stochastic": FieldRange("bool"),
-    "sim_freq": FieldRange(
-        "real", 1e-3, 1e6, unit="Hz", rule=f"a whole multiple (1 to {format_number(MAX_SUBSTEPS)}) of control_freq"
-    ),
-    "control_freq": FieldRange("real", 1e-3, 1e6, unit="Hz"),
-    "t_start": FieldRange("real", -1e6, 1e6, unit="s"),
-    "t_end": FieldRange(
-        "real",
-        -1e6,
-        1e6,
-        unit="s",
-        rule="> t_start, and (t_end - t_start) * control_freq a whole number in "
-        f"[1, {format_number(MAX_EPISODE_STEPS)}]",
-    ),
-    "integrator": FieldRange("choice", choices=INTEGRATORS),
-    "reset_mode": FieldRange("choice", choices=RESET_MODES),
-    "reference_mode": FieldRange("choice", choices=REFERENCE_MODES),
-    "random_initial_attitude": FieldRange("bool"),
-    "terminate_on_soft_limit": FieldRange("bool"),
-    "motor_saturation": FieldRange("bool"),
-    "action_delay": FieldRange("int", 0, 1000, unit="control steps"),
-    "inertia_randomization": FieldRange("real", 0.0, 1.0, high_open=True),
-    "motor_randomization": FieldRange(
-        "real",
-        0.0,
-        1.0,
-        high_open=True,
-        rule="with b, k scaled by (1 - r): w_max above the hover speed, torque limits in range",
-    ),
-    # EnvParams
-    "inertia": FieldRange("array", 1e-6, 1e3, unit="kg m^2"),
-    "mass": FieldRange("array", 1e-3, 1e4, unit="kg"),
-    "gravity": FieldRange("array", 1e-2, 1e3, unit="m/s^2"),
-    "arm": FieldRange("array", 1e-3, 10.0, unit="m"),
-    "thrust_coeff": FieldRange("array", 1e-12, 1e-1, unit="N s^2"),
-    "drag_coeff": FieldRange("array", 1e-14, 1e-1, unit="N m s^2"),
-    "w_max": FieldRange("array", 1.0, 1e5, unit="rad/s", rule="> the hover speed sqrt(m g / 4 b)"),
-    "soft_rate_limit": FieldRange("array", 1e-3, 1e4, unit="rad/s"),
-    "input_cap": FieldRange(
-        "array",
-        1e-6,
-        1.0,
-        rule="torque limits input_cap * U_max in "
-        f"[{format_number(TORQUE_LIMIT_RANGE[0])}, {format_number(TORQUE_LIMIT_RANGE[1])}] N m",
-    ),
-    "actuator_tau": FieldRange("array", 1e-6, 1e3, zero=True, unit="s (0: off)"),
-    "process_noise_mean": FieldRange("array", -1e3, 1e3, unit="rad/s (angles), rad/s^2 (rates)"),
-    "process_noise_var": FieldRange("array", 0.0, 1e4, unit="(rad/s)^2, (rad/s^2)^2"),
-    "measurement_noise_mean": FieldRange("array", -1e3, 1e3, unit="rad, rad/s"),
-    "measurement_noise_var": FieldRange("array", 0.0, 1e4, unit="rad^2, (rad/s)^2"),
-    "q_coeffs": FieldRange("array", 1e-6, 1e6, zero=True, rule="q_coeffs and r_coeffs not all 0"),
-    "r_coeffs": FieldRange("array", 1e-6, 1e6, zero=True),
-    "initial_state": FieldRange("array", -1e4, 1e4, free_angles=True, unit="rad/s"),
-    "reference": FieldRange("array", -1e4, 1e4, free_angles=True, unit="rad/s", rule="rates within +-soft_rate_limit"),
-}
-
-
-def ranges_markdown() -> str:
-    """`FIELD_RANGES` as a markdown table (field, type, allowed, condition across fields)."""
-    return markdown_table(FIELD_RANGES, PARAM_SHAPES)
+__all__ = [
+    "ANGLE_INDEX",
+    "FIELD_RANGES",
+    "INTEGRATORS",
+    "MAX_EPISODE_STEPS",
+    "MAX_SUBSTEPS",
+    "PARAM_DEFAULTS",
+    "PARAM_SHAPES",
+    "RATE_INDEX",
+    "REFERENCE_MODES",
+    "RESET_MODES",
+    "TORQUE_LIMIT_RANGE",
+    "EnvConfig",
+    "EnvParams",
+    "check_compatible",
+    "check_param_shapes",
+    "make_params",
+    "ranges_markdown",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,7 +76,7 @@ class EnvConfig:
     def __post_init__(self):
         dtype = working_dtype()
         for field in dataclasses.fields(self):
-            value = _check_setting(field.name, getattr(self, field.name), dtype)
+            value = check_setting(field.name, getattr(self, field.name), dtype)
             object.__setattr__(self, field.name, value)  # canonical Python bool / int / float / str
         ratio = self.sim_freq / self.control_freq
         require(
@@ -236,42 +184,6 @@ class EnvParams:
         return jnp.sum(self.q_coeffs) + jnp.sum(self.r_coeffs)
 
 
-PARAM_DEFAULTS: dict[str, Any] = {
-    "inertia": (0.0213, 0.02217, 0.0282),
-    "mass": 1.587,
-    "gravity": 9.81,
-    "arm": 0.243,
-    "thrust_coeff": 3.7102e-5,
-    "drag_coeff": 7.6933e-7,
-    "w_max": 494.27,
-    "soft_rate_limit": (35.0, 35.0, 35.0),
-    "input_cap": (1.0, 1.0, 1.0),
-    "actuator_tau": 0.0,
-    "process_noise_mean": 0.0,
-    "process_noise_var": 0.01,
-    "measurement_noise_mean": 0.0,
-    "measurement_noise_var": 0.01,
-    "q_coeffs": (200.0, 1.0, 200.0, 1.0, 200.0, 1.0),
-    "r_coeffs": (10.0, 10.0, 10.0),
-    "initial_state": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    "reference": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-}
-
-PARAM_SHAPES: dict[str, tuple[int, ...]] = {  # one env's shape of each EnvParams field that is no scalar
-    "inertia": (3,),
-    "soft_rate_limit": (3,),
-    "input_cap": (3,),
-    "process_noise_mean": (6,),
-    "process_noise_var": (6,),
-    "measurement_noise_mean": (6,),
-    "measurement_noise_var": (6,),
-    "q_coeffs": (6,),
-    "r_coeffs": (3,),
-    "initial_state": (6,),
-    "reference": (6,),
-}
-
-
 def make_params(**overrides: Any) -> EnvParams:
     """Builds validated `EnvParams` from the paper's defaults and `overrides` (None keeps a default).
 
@@ -283,7 +195,7 @@ def make_params(**overrides: Any) -> EnvParams:
         raise TypeError(f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(PARAM_DEFAULTS)}")
     given = {**PARAM_DEFAULTS, **{k: v for k, v in overrides.items() if v is not None}}
     dtype = working_dtype()
-    arrays = {name: _check_param(name, value, dtype) for name, value in given.items()}
+    arrays = {name: check_param(name, value, dtype) for name, value in given.items()}
     with jax.ensure_compile_time_eval():  # concrete values even when built inside a jitted function
         params = EnvParams(**{name: jnp.asarray(value, dtype=dtype) for name, value in arrays.items()})
         _check_relations(params, given)
@@ -322,47 +234,6 @@ def _check_weakest_motors(params: EnvParams, r: float) -> None:
         f"{TORQUE_LIMIT_RANGE[1]:g}] N m with b, k scaled by (1 - r): {u_limit}",
         r,
     )
-
-
-def _check_setting(name: str, value: Any, dtype: np.dtype) -> Any:
-    spec = FIELD_RANGES[name]
-    if spec.kind == "bool":
-        require(isinstance(value, (bool, np.bool_)), name, "a bool (True or False)", value, TypeError)
-        return bool(value)
-    if spec.kind == "choice":
-        require(isinstance(value, str), name, f"a string, one of {spec.choices}", value, TypeError)
-        require(value in spec.choices, name, spec.allowed(), value)
-        return str(value)
-    if spec.kind == "int":
-        require(
-            isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)),
-            name,
-            "an integer (a Python or numpy int, not a bool)",
-            value,
-            TypeError,
-        )
-        check_values(name, spec, as_float64(name, value), value, dtype)
-        return int(value)
-    require(is_real_scalar(value), name, "a real number (int or float, not a bool or a string)", value, TypeError)
-    check_values(name, spec, as_float64(name, value), value, dtype)
-    return float(value)
-
-
-def _check_param(name: str, value: Any, dtype: np.dtype) -> np.ndarray:
-    """`value` checked for type, shape and range, as an array in `dtype`."""
-    spec, shape = FIELD_RANGES[name], PARAM_SHAPES.get(name, ())
-    what = f"a real number or an array-like of real numbers of shape {shape}" if shape else "a real number"
-    require(is_real_array_like(value), name, f"{what} (not a bool, a string or None)", value, TypeError)
-    array = as_float64(name, value)
-    if array.shape != shape:
-        require(
-            array.ndim == 0 and bool(shape),
-            name,
-            f"of shape {shape} (or a scalar to broadcast); its shape is {array.shape}",
-            value,
-        )
-        array = np.full(shape, array)
-    return check_values(name, spec, array, value, dtype)
 
 
 def _require_above_hover(
@@ -411,7 +282,7 @@ def _check_relations(params: EnvParams, given: dict[str, Any]) -> None:
 
 def _derived(params: EnvParams) -> dict[str, np.ndarray]:
     """The derived quantities the relation checks read, from one jitted program (op by op, a process's first check
-    took 0.3 s compiling each operation)."""
+    would compile each operation)."""
     return {name: np.asarray(value) for name, value in _derived_program(params).items()}
 
 

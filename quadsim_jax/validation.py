@@ -1,6 +1,6 @@
 """What a setting may be, in data (`FieldRange`), and the checks that enforce it after the dtype conversion.
 
-`quadsim_jax.config.FIELD_RANGES` holds one `FieldRange` per `EnvConfig` and `EnvParams` field. Values are
+`quadsim_jax.field_ranges.FIELD_RANGES` holds one `FieldRange` per `EnvConfig` and `EnvParams` field. Values are
 checked after their conversion to the working dtype (float32, or float64 under `jax_enable_x64`), so a value
 that overflows to inf or underflows to 0 there is refused. A bad value raises TypeError (wrong type) or
 ValueError (wrong shape, non-finite, out of range), naming the field, the value given and what is allowed.
@@ -15,7 +15,8 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-RATE_INDEX = (1, 3, 5)  # the state's rate entries; the others are angles
+ANGLE_INDEX = (0, 2, 4)  # the state's angle entries
+RATE_INDEX = (1, 3, 5)  # the state's rate entries
 
 
 def format_number(value: float) -> str:
