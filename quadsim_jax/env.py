@@ -20,6 +20,14 @@ from quadsim_jax.config import (
     make_params,
 )
 from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
+from quadsim_jax.tracking import (
+    check_action,
+    exceeds_soft_limits,
+    reward,
+    sanitize_action,
+    tracking_error,
+    wrap_state_angles,
+)
 
 OBS_SIZE = 6
 ACTION_SIZE = 3
@@ -122,7 +130,7 @@ class QuadSimEnv:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control period with `action` held over the integrator substeps."""
         cfg, params = self.config, self.params_of(state)
-        action = sanitize_action(_check_action(action))
+        action = sanitize_action(check_action(action, ACTION_SIZE))
         if cfg.action_delay:
             queue = jnp.concatenate([state.action_queue[1:], action[None]], axis=0)
             action = state.action_queue[0]
@@ -315,19 +323,6 @@ class QuadSimEnv:
         )
 
 
-def _check_action(action: jax.Array) -> jax.Array:
-    """One env's action as an array; its shape is static, so a wrong one fails here, when traced."""
-    action = jnp.asarray(action)
-    if action.shape != (ACTION_SIZE,):
-        raise ValueError(
-            f"action must have shape ({ACTION_SIZE},), one env's command in [-1, 1]^{ACTION_SIZE}; got an action of "
-            f"shape {action.shape}. A batch steps through jax.vmap(env.step) over a leading axis; nothing is broadcast."
-        )
-    if not (jnp.issubdtype(action.dtype, jnp.floating) or jnp.issubdtype(action.dtype, jnp.integer)):
-        raise TypeError(f"action must hold real numbers (a float or int dtype); got dtype {action.dtype}")
-    return action
-
-
 def select(mask: jax.Array, new: Any, old: Any) -> Any:
     """The pytree of `new`'s leaves where `mask` holds and `old`'s elsewhere; `mask`'s shape leads every leaf's."""
 
@@ -337,39 +332,11 @@ def select(mask: jax.Array, new: Any, old: Any) -> Any:
     return jax.tree.map(pick, new, old)
 
 
-def wrap_state_angles(x: jax.Array) -> jax.Array:
-    """`x` (..., 6) with angle entries outside [-pi, pi) wrapped into it; entries already inside keep their bits."""
-    inside = (x >= -np.pi) & (x < np.pi)
-    return jnp.where(inside, x, dynamics.wrap_angles(x))
-
-
 def _wrapped_given(x: jax.Array) -> jax.Array:
     """`wrap_state_angles` of a given (concrete) state, skipped when its angles are inside already: the same
-    bits, without compiling each of its operations on a process's first `make` (0.4 s)."""
+    bits, without compiling each of its operations on a process's first `make`."""
     angles = np.asarray(x)[np.array(ANGLE_INDEX)]
     return x if np.all((angles >= -np.pi) & (angles < np.pi)) else wrap_state_angles(x)
-
-
-def sanitize_action(action: jax.Array) -> jax.Array:
-    """Clips an action to [-1, 1]^3 and replaces non-finite entries by 0."""
-    action = jnp.asarray(action)
-    return jnp.where(jnp.isfinite(action), jnp.clip(action, -1.0, 1.0), 0.0)
-
-
-def tracking_error(reference: jax.Array, x: jax.Array) -> jax.Array:
-    """`reference - x` with angle errors wrapped to [-pi, pi)."""
-    return dynamics.wrap_angles(reference - x)
-
-
-def reward(error: jax.Array, torque: jax.Array, params: EnvParams) -> jax.Array:
-    """Negative normalised quadratic cost of a tracking error (6,) and a torque (3,)."""
-    cost = jnp.sum(params.q_matrix_diag * error**2) + jnp.sum(params.r_matrix_diag * torque**2)
-    return -cost / params.cost_normaliser
-
-
-def exceeds_soft_limits(x: jax.Array, params: EnvParams) -> jax.Array:
-    """Whether any rate of `x` is beyond its soft limit."""
-    return jnp.any(jnp.abs(dynamics.split(x)[1]) > params.soft_rate_limit)
 
 
 def _gaussian(key, mean, var):
