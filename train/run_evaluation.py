@@ -6,6 +6,7 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import pathlib
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -17,7 +18,7 @@ from quadsim_jax.agents import checkpoint
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.evaluation import figures
 
-VALIDATION_CURVE_LABEL = "validation reward\n({episodes} episodes, mean ± 95 % CI)"  # the training curve's y-axis
+VALIDATION_CURVE_LABEL = "validation reward\n(mean of {episodes} episodes)"  # the training curve's y-axis
 
 
 def compile_paper_test(config: RunConfig, seeds: int) -> concurrent.futures.Future:
@@ -33,6 +34,30 @@ def compile_paper_test(config: RunConfig, seeds: int) -> concurrent.futures.Futu
     future = pool.submit(compile_test)
     pool.shutdown(wait=False)  # the thread ends with its task
     return future
+
+
+def paper_test(
+    config: RunConfig,
+    folders: dict[str, list[str]],
+    out: pathlib.Path,
+    compiled: concurrent.futures.Future | None = None,
+) -> tuple[dict[str, Any], dict[str, float]]:
+    """The paper's test of the checkpoints `folders` in `out`, tables and figures: metrics.json's entries, timings."""
+    algo, seeds = config.algo, config.run.seed_list
+    clock = time.perf_counter()
+    paths = {kind: [out / folder for folder in folders[kind]] for kind in folders}
+    policy_of = compiled.result() if compiled is not None else None
+    results = evaluate_checkpoints(algo, paths, config.run.eval_episodes, out, policy_of)
+    phases = {"paper_test": time.perf_counter() - clock}
+    entries = {"paper_test": summaries(results["final"]["paper"])}
+    if "best" in results:
+        entries["paper_test_best"] = summaries(results["best"]["paper"])
+    if "robust" in results["final"]:
+        entries["robust_test"] = summaries(results["final"]["robust"])
+    clock = time.perf_counter()
+    write_figures(algo, seeds, results["final"]["paper"], results["final"]["per_seed"], out)
+    phases["figures"] = time.perf_counter() - clock
+    return entries, phases
 
 
 def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) -> None:

@@ -12,10 +12,9 @@ import time
 import numpy as np
 import pytest
 
+from tests.train.helpers import PPO, REPO
 from train import study, trainers
 
-REPO = pathlib.Path(__file__).resolve().parents[2]
-PPO = "--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
 # One learned algorithm: SAC and APG share PPO's path (`quadsim_jax.agents.driver`, `train.trainers`).
 STUDY = ["study", "--algos", "ppo", "--seeds", "3", "--controllers", "LQR", "--episodes", "2", "--train-args"]
 STUDY += [f"ppo={PPO}", "--scenarios", "delay"]  # a scenario's trainings split over the processes too

@@ -18,18 +18,10 @@ from quadsim_jax.agents import snapshot
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.agents.driver import Snapshot
 from quadsim_jax.evaluation import figures
-from train import cli, compare, run_evaluation, study, trainers
+from tests.train.helpers import APG, REPO, one_line
+from train import cli, compare, flags, run_evaluation, study, trainer_folders, trainers
 
-REPO = pathlib.Path(__file__).resolve().parents[2]
-APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 * 16 * 40), "--t-end", "1.0"]
-APG += ["--hidden-layer-sizes", "8", "8", "--eval-episodes", "0", "--num-eval-envs", "16"]
 PID_TEST = ["--controllers", "PID", "--variants", "linear-deterministic", "--timing-repeats", "1"]
-
-
-def _one_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, lines
-    return lines[0]
 
 
 def _tree(folder: pathlib.Path) -> dict[str, bytes]:
@@ -55,9 +47,9 @@ def test_overwrite_refuses_a_folder_this_package_did_not_write_and_removes_nothi
         (project / name).write_text(f"the user's {name}")
     before = _tree(project)
     assert trainers.main("apg", [*APG, "--out", str(project), "--overwrite"]) == 2
-    assert "not a run of this package" in _one_line(capsys.readouterr().err)
+    assert "not a run of this package" in one_line(capsys.readouterr().err)
     assert trainers.main("apg", ["--resume", str(project)]) == 2
-    assert "not a run folder this package wrote" in _one_line(capsys.readouterr().err)
+    assert "not a run folder this package wrote" in one_line(capsys.readouterr().err)
     assert _tree(project) == before
 
 
@@ -80,7 +72,7 @@ def test_compare_into_a_training_run_is_refused_and_its_own_folder_needs_overwri
     run = _marked_run(tmp_path / "run", finished=True)
     before = _tree(run)
     assert compare.main("compare", [*PID_TEST, "--out", str(run)]) == 2
-    assert "holds a finished apg run; --overwrite replaces it" in _one_line(capsys.readouterr().err)
+    assert "holds a finished apg run; --overwrite replaces it" in one_line(capsys.readouterr().err)
     assert _tree(run) == before
     out = tmp_path / "cmp"
     assert compare.main("compare", [*PID_TEST, "--out", str(out)]) == 0
@@ -88,7 +80,7 @@ def test_compare_into_a_training_run_is_refused_and_its_own_folder_needs_overwri
     assert {p.name for p in out.iterdir()} <= {p.name for p in cli.run_outputs(out, "compare")} | {cli.LOCK_FILE}
     capsys.readouterr()
     assert compare.main("compare", [*PID_TEST, "--out", str(out)]) == 2
-    assert "holds a finished compare run; --overwrite replaces it" in _one_line(capsys.readouterr().err)
+    assert "holds a finished compare run; --overwrite replaces it" in one_line(capsys.readouterr().err)
     assert compare.main("compare", [*PID_TEST, "--out", str(out), "--overwrite"]) == 0
 
 
@@ -100,9 +92,9 @@ def test_sb3_into_a_training_run_is_refused(tmp_path, capsys):
     before = _tree(run)
     argv = ["--algos", "ppo", "--timesteps", "64", "--variants", "linear-deterministic", "--out", str(run)]
     assert sb3_agents.main("sb3", argv) == 2
-    assert "holds a finished apg run" in _one_line(capsys.readouterr().err)
+    assert "holds a finished apg run" in one_line(capsys.readouterr().err)
     assert sb3_agents.main("sb3", [*argv, "--eval-only"]) == 2
-    assert "holds a finished apg run" in _one_line(capsys.readouterr().err)
+    assert "holds a finished apg run" in one_line(capsys.readouterr().err)
     assert _tree(run) == before
 
 
@@ -110,12 +102,12 @@ def test_a_study_into_a_training_run_or_a_foreign_folder_is_refused(tmp_path, ca
     run = _marked_run(tmp_path / "run", finished=True)
     argv = ["--algos", "", "--controllers", "LQR", "--episodes", "2"]
     assert study.main("study", [*argv, "--out", str(run)]) == 2
-    assert "holds a finished apg run; give another --out" in _one_line(capsys.readouterr().err)
+    assert "holds a finished apg run; give another --out" in one_line(capsys.readouterr().err)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "paper.tex").write_text("mine")
     assert study.main("study", [*argv, "--out", str(foreign)]) == 2
-    assert "not a run of this package" in _one_line(capsys.readouterr().err)
+    assert "not a run of this package" in one_line(capsys.readouterr().err)
     assert (foreign / "paper.tex").read_text() == "mine"
 
 
@@ -123,13 +115,13 @@ def test_a_study_into_a_training_run_or_a_foreign_folder_is_refused(tmp_path, ca
     "cache, says",
     [({}, "a JSON object of paper"), ({"paper": [], "robust": [], "responses": [], "time": []}, "lists of one")],
 )
-def test_a_study_cache_of_the_wrong_structure_is_refused_in_one_line(tmp_path, capsys, cache, says):
+def test_a_study_cache_of_the_wrong_structure_is_refused_inone_line(tmp_path, capsys, cache, says):
     out = tmp_path / "study"
     (out / "classical").mkdir(parents=True)
     cli.mark_run(out, "study")
     (out / "classical" / "LQR.json").write_text(json.dumps(cache))
     assert study.main("study", ["--algos", "", "--controllers", "LQR", "--episodes", "2", "--out", str(out)]) == 2
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert str(out / "classical" / "LQR.json") in line and says in line and "delete it to recompute it" in line
 
 
@@ -153,7 +145,7 @@ def test_an_edited_config_on_resume_is_refused_naming_the_field(tmp_path, capsys
     (run / "config.json").write_text(json.dumps(config))
     before = _tree(run)
     assert trainers.main("apg", ["--resume", str(run)]) == 2
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert field in line and "config.json" in line and "run_config.json" in line, line
     assert "delete it" not in line
     assert _tree(run) == before
@@ -163,20 +155,20 @@ def test_a_config_json_that_is_not_json_names_how_to_restore_it(tmp_path, capsys
     run = _marked_run(tmp_path / "run")
     (run / "config.json").write_text("[1, 2")
     assert trainers.main("apg", ["--resume", str(run)]) == 2
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert "is not readable JSON" in line and "run_config.json" in line and "delete it" not in line
 
 
 def test_a_resumed_run_may_change_its_evaluation_but_not_its_training(tmp_path):
     run = _marked_run(tmp_path / "run")
-    options = trainers.flags.RunOptions(None, str(run), "", 1)
+    options = flags.RunOptions(None, str(run), "", 1)
     config = RunConfig.default("apg").replace(run={"eval_episodes": 4})
-    stored, resumed = trainers._continuing("apg", config, options, {"eval_episodes"})
+    stored, resumed = trainer_folders.continuing("apg", config, options, {"eval_episodes"})
     assert stored.run.eval_episodes == 4 and resumed.out == str(run)
     assert stored.replace(run={"eval_episodes": 0}) == RunConfig.default("apg")
     changed = config.replace(trainer={"learning_rate": 0.5})
     with pytest.raises(cli.UsageError, match="--learning-rate would change it"):
-        trainers._continuing("apg", changed, options, {"eval_episodes", "learning_rate"})
+        trainer_folders.continuing("apg", changed, options, {"eval_episodes", "learning_rate"})
 
 
 @pytest.mark.parametrize(
@@ -192,7 +184,7 @@ def test_an_evaluation_that_cannot_fit_is_refused_before_anything_trains(tmp_pat
     out = tmp_path / "out"
     main = {"apg": trainers.main, "compare": compare.main, "study": study.main}[command]
     assert main(command, [*argv, "--out", str(out)]) == 2
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert "GiB" in line and flag in line, line
     assert not out.exists()
 
@@ -200,7 +192,7 @@ def test_an_evaluation_that_cannot_fit_is_refused_before_anything_trains(tmp_pat
 def test_a_budget_rounded_by_more_than_a_few_percent_is_refused_naming_both_numbers(tmp_path, capsys):
     argv = ["--num-evals", "100000", "--num-timesteps", "20000", "--out", str(tmp_path / "run")]
     assert trainers.main("ppo", argv) == 2
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert "num_timesteps 20,000 would train 2,047,979,520 env steps" in line
     assert not (tmp_path / "run").exists()
 
@@ -246,7 +238,7 @@ def test_a_full_disk_ends_in_one_line_and_leaves_no_partial_file(tmp_path, capsy
         pytest.skip(f"no tmpfs here ({mounted.stderr.decode().strip()})")
     try:
         assert compare.main("compare", [*PID_TEST, "--out", str(disk / "cmp")]) == 1
-        line = _one_line(capsys.readouterr().err)
+        line = one_line(capsys.readouterr().err)
         assert "No space left on device" in line and "run the command again" in line, line
         written = [p for p in (disk / "cmp").rglob("*") if p.is_file()]
         assert not [p for p in written if files.is_temporary(p)], written
@@ -298,9 +290,9 @@ def test_run_main_turns_each_failure_into_one_line_saying_how_to_go_on(capsys):
         (memory, 1, "error: out of memory (RESOURCE_EXHAUSTED: Out of memory allocating 31 GB); "),
     ):
         assert cli.run_main(failing(error), []) == status
-        assert _one_line(capsys.readouterr().err) == says + advice
+        assert one_line(capsys.readouterr().err) == says + advice
     assert cli.run_main(_interrupted, []) == 130
-    assert _one_line(capsys.readouterr().err) == f"error: interrupted; {cli.RERUN_ADVICE}"  # not the last command's
+    assert one_line(capsys.readouterr().err) == f"error: interrupted; {cli.RERUN_ADVICE}"  # not the last command's
     with pytest.raises(RuntimeError, match="a bug"):
         cli.run_main(failing(RuntimeError("a bug")), [])
 
@@ -316,7 +308,7 @@ def test_a_run_whose_evaluation_failed_is_finished_by_a_resume_with_another_eval
     monkeypatch.setattr(run_evaluation, "evaluate_checkpoints", full_disk)
     tiny = [*APG, "--num-timesteps", "512", "--num-evals", "3", "--eval-episodes", "0"]
     assert trainers.main("apg", [*tiny, "--out", str(out)]) == 1
-    line = _one_line(capsys.readouterr().err)
+    line = one_line(capsys.readouterr().err)
     assert line.endswith(f"; python -m train apg --resume {out} goes on from its last snapshot"), line
     assert not (out / "metrics.json").exists() and list((out / "snapshots").glob("*.npz"))
     monkeypatch.setattr(run_evaluation, "evaluate_checkpoints", evaluate)

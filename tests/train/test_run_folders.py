@@ -14,11 +14,8 @@ import numpy as np
 import pytest
 
 from quadsim_jax.agents import checkpoint
+from tests.train.helpers import APG, REPO
 from train import cli, trainers
-
-REPO = pathlib.Path(__file__).resolve().parents[2]
-APG = ["--num-envs", "16", "--horizon-length", "16", "--num-timesteps", str(16 * 16 * 40), "--t-end", "1.0"]
-APG += ["--hidden-layer-sizes", "8", "8", "--eval-episodes", "0", "--num-eval-envs", "16"]
 
 
 def _train(argv: list[str]) -> subprocess.CompletedProcess:

@@ -17,9 +17,9 @@ from PIL import Image
 from quadsim_jax import make_paper_eval, make_params, rollout, stateless
 from quadsim_jax.agents import checkpoint, ppo
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
+from tests.train.helpers import REPO
 from train import flags, study_report, trainers
 
-REPO = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["--num-envs", "32", "--num-evals", "2"]
 
 
