@@ -4,7 +4,7 @@
 
 Rows: the plain jitted scan of `jax.vmap(env.step)` (the code a user writes) at 131 072 envs; the batched API
 (`quadsim_jax.batched_returns`, sharded and chunked on its own) over batch sizes, in a subprocess that sees one
-single-threaded host device per core (XLA reads those flags only at start-up: see the README's speed notes);
+single-threaded host device per core (XLA reads those flags only at start-up: see docs/speed.md);
 the stochastic against the deterministic variant at 16 384 envs; the speed-ups over the two paper-style peers.
 """
 
