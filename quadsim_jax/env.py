@@ -29,7 +29,8 @@ from quadsim_jax.tracking import (
     wrap_state_angles,
 )
 
-OBS_SIZE = 6
+STATE_SIZE = 6  # [phi, phidot, theta, thetadot, psi, psidot]
+OBS_SIZE = STATE_SIZE  # the observation: the state's tracking error
 ACTION_SIZE = 3
 NONFINITE_REWARD = -1.0  # reported for a non-finite step's reward: the floor of rewards inside the soft limits
 
@@ -142,9 +143,11 @@ class QuadSimEnv:
 
         key = state.key
         if cfg.stochastic:
-            key, normals = noise.next_key_and_normals(key, 2 * OBS_SIZE)
-            process_noise = _scaled(normals[:OBS_SIZE], params.process_noise_mean, params.process_noise_var)
-            measurement_noise = _scaled(normals[OBS_SIZE:], params.measurement_noise_mean, params.measurement_noise_var)
+            key, normals = noise.next_key_and_normals(key, 2 * STATE_SIZE)
+            process_noise = _scaled(normals[:STATE_SIZE], params.process_noise_mean, params.process_noise_var)
+            measurement_noise = _scaled(
+                normals[STATE_SIZE:], params.measurement_noise_mean, params.measurement_noise_var
+            )
         else:
             process_noise = None
 
@@ -301,7 +304,7 @@ class QuadSimEnv:
         if mode == "random_axis":
             axis = jax.random.randint(k_axis, (), 0, 3)
             angles = jnp.where(jnp.arange(3) == axis, angles, given[np.array(ANGLE_INDEX)])
-        return wrap_state_angles(jnp.zeros(OBS_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles))
+        return wrap_state_angles(jnp.zeros(STATE_SIZE, dtype).at[np.array(ANGLE_INDEX)].set(angles))
 
     def _draw_params(self, key, params):
         """`params` randomised as configured (the env's where None); None if neither given nor randomised."""

@@ -158,7 +158,7 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
         )
         measure = measure[rates]
     momentum = np.linalg.norm(i_high * start) + growth * (cfg.t_end - cfg.t_start)
-    bound = np.full(OBS_SIZE, np.pi)
+    bound = np.full(env.observation_size, np.pi)
     bound[rates] = momentum / i_low.min() + measure + np.abs(np.asarray(params.reference)[rates])
     if not cfg.terminate_on_soft_limit:
         bound[rates] = np.inf
@@ -168,7 +168,7 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
 def make_spaces(env: QuadSimEnv) -> tuple[spaces.Box, spaces.Box]:
     """float32 observation and action `Box` spaces of one env; actions in [-1, 1]^3."""
     bound = observation_bound(env).astype(np.float32)
-    observation_space = spaces.Box(-bound, bound, (OBS_SIZE,), np.float32)
+    observation_space = spaces.Box(-bound, bound, bound.shape, np.float32)
     action_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
     return observation_space, action_space
 

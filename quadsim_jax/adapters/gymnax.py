@@ -34,7 +34,7 @@ from gymnax.environments import environment, spaces
 
 from quadsim_jax.adapters._batched import make_core, observation_bound
 from quadsim_jax.config import EnvParams
-from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, select
+from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv, select
 
 NAME = "QuadSim-v0"
 
@@ -158,7 +158,7 @@ class GymnaxQuadSimEnv(environment.Environment):
 
     def observation_space(self, params: GymnaxParams | None = None) -> spaces.Box:
         """float32 (6,) tracking errors within the Gymnasium adapter's bounds."""
-        return spaces.Box(-self._observation_bound, self._observation_bound, (OBS_SIZE,), jnp.float32)
+        return spaces.Box(-self._observation_bound, self._observation_bound, self._observation_bound.shape, jnp.float32)
 
 
 class LegacyGymnaxQuadSimEnv(GymnaxQuadSimEnv):

@@ -27,7 +27,7 @@ from quadsim_jax import _brax_compat
 from quadsim_jax.agents import networks as network_lib
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
 from quadsim_jax.agents.types import AgentParams
-from quadsim_jax.env import ACTION_SIZE, OBS_SIZE
+from quadsim_jax.env import make
 from quadsim_jax.rollout import Policy, from_inference
 
 # isort: split
@@ -74,9 +74,10 @@ def config_network_factory(config: RunConfig) -> Callable[..., Any]:
 
 def _network_config(config: RunConfig) -> Any:
     """brax's network config of `config`'s networks, as `save` stores it beside their params."""
+    env = make(**config.env_settings())
     network = _brax_checkpoint.network_config(
-        observation_size=OBS_SIZE,
-        action_size=ACTION_SIZE,
+        observation_size=env.observation_size,
+        action_size=env.action_size,
         normalize_observations=config.trainer.normalize_observations,
         network_factory=config_network_factory(config),
     )
@@ -325,8 +326,9 @@ def population_like(config: RunConfig, members: int, deterministic: bool = True)
     exists: their initial params, as the checkpoints' arrays (floats float32, brax's step count uint32 halves).
     Evaluating these compiles the programs that the trained checkpoints then run, if given the same `policy_of`
     (`quadsim_jax.evaluation.evaluate_population` keeps the programs of each)."""
-    networks = _brax_checkpoint.get_network(_network_config(config), network_factory(config.algo))
-    normalizer = running_statistics.init_state(specs.Array((OBS_SIZE,), np.float32))
+    network = _network_config(config)
+    networks = _brax_checkpoint.get_network(network, network_factory(config.algo))
+    normalizer = running_statistics.init_state(specs.Array((network.observation_size,), np.float32))
     one = AgentParams(normalizer, networks.policy_network.init(jax.random.PRNGKey(0)))
     stored = jax.tree.map(
         lambda x: np.asarray(x, np.float32 if np.issubdtype(np.asarray(x).dtype, np.floating) else np.uint32), one

@@ -24,7 +24,7 @@ from quadsim_jax.adapters.brax import BraxQuadSimEnv, wrap_for_training
 from quadsim_jax.agents import checkpoint
 from quadsim_jax.agents.configs import RunConfig, check_seeds
 from quadsim_jax.agents.types import DEVICE_AXIS, AgentParams, Schedule, Snapshot, Trainer, TrainResult
-from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, make
+from quadsim_jax.env import make
 from quadsim_jax.rollout import rollout, stateless
 
 # isort: split
@@ -54,8 +54,9 @@ def memory_needed(config: RunConfig, seeds: int) -> int:
     """A lower bound of the bytes training `seeds` seeds of `config` holds at once: every seed's training and
     validation env states, one update's transitions (PPO's rollouts, APG's differentiated horizon) and SAC's
     replay buffer."""
-    state = memory.tree_bytes(jax.eval_shape(make(**config.env_settings()).reset, jax.random.PRNGKey(0)))
-    transition = 4 * (2 * OBS_SIZE + ACTION_SIZE + 2)  # observation, next observation, action, reward, discount
+    env = make(**config.env_settings())
+    state = memory.tree_bytes(jax.eval_shape(env.reset, jax.random.PRNGKey(0)))
+    transition = 4 * (2 * env.observation_size + env.action_size + 2)  # obs, next obs, action, reward, discount
     trainer = config.trainer
     per_seed = (trainer.num_envs + trainer.num_eval_envs) * state + trainer.steps_per_update * transition
     per_seed += getattr(trainer, "replay_capacity", 0) * transition
