@@ -10,34 +10,9 @@ import pytest
 from brax.training.acme import running_statistics, specs  # noqa: E402
 
 from quadsim_jax import Policy, make_paper_eval, rollout
-from quadsim_jax.agents import checkpoint, networks
-from quadsim_jax.agents.checkpoint import AgentParams
+from quadsim_jax.agents import checkpoint
 from quadsim_jax.agents.configs import RunConfig
-
-PLAIN = {"odd_policy": False, "per_axis_policy": False}  # brax's own policy, which `_reference_actions` restates
-CONFIGS = {
-    "ppo": RunConfig.default("ppo").replace(
-        network={"policy_hidden_layer_sizes": (8, 8), "value_hidden_layer_sizes": (8,), **PLAIN}
-    ),
-    "sac": RunConfig.default("sac").replace(network={"hidden_layer_sizes": (8, 8), "per_axis_critic": False, **PLAIN}),
-    "apg": RunConfig.default("apg").replace(network={"hidden_layer_sizes": (8,), **PLAIN}, trainer={"num_envs": 8}),
-}
-
-
-def _params(algo, key, config=None):
-    """Random networks (of `config`, default `CONFIGS[algo]`) and a normaliser fitted to shifted, scaled data (so
-    normalisation matters)."""
-    kwargs = networks.factory_kwargs((config or CONFIGS[algo]).network)
-    factory = checkpoint.network_factory(algo, **kwargs)
-    networks_ = factory(6, 3, preprocess_observations_fn=running_statistics.normalize)
-    k_pol, k_val, k_data = jax.random.split(key, 3)
-    normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
-    data = 3.0 + 2.0 * jax.random.normal(k_data, (512, 6))
-    normaliser = running_statistics.update(normaliser, data)
-    policy = networks_.policy_network.init(k_pol)
-    if algo == "ppo":
-        return networks_, AgentParams(normaliser, policy, networks_.value_network.init(k_val))
-    return networks_, AgentParams(normaliser, policy)
+from tests.agents.fixtures import CONFIGS, random_params
 
 
 def _reference_actions(algo, networks_, params, obs):
@@ -51,7 +26,7 @@ def _reference_actions(algo, networks_, params, obs):
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "apg"])
 def test_round_trip_gives_the_same_actions(tmp_path, algo):
-    networks_, params = _params(algo, jax.random.PRNGKey(3))
+    networks_, params = random_params(algo, jax.random.PRNGKey(3))
     folder = checkpoint.save(tmp_path / "ckpt", 1234, params, CONFIGS[algo])
     assert folder.name == f"{1234:012d}"
     policy = checkpoint.load_policy(tmp_path / "ckpt")
@@ -72,7 +47,7 @@ def test_round_trip_gives_the_same_actions(tmp_path, algo):
 
 
 def test_a_checkpoint_without_a_run_config_loads_and_a_damaged_one_is_refused(tmp_path):
-    _, params = _params("sac", jax.random.PRNGKey(5))
+    _, params = random_params("sac", jax.random.PRNGKey(5))
     folder = checkpoint.save(tmp_path, 3, params, CONFIGS["sac"])
     run_file = folder / checkpoint.RUN_CONFIG_FILE
     stored = json.loads(run_file.read_text())
@@ -91,7 +66,7 @@ def test_a_checkpoint_without_a_run_config_loads_and_a_damaged_one_is_refused(tm
 
 
 def test_loaded_policy_runs_inside_a_jitted_rollout(tmp_path):
-    _, params = _params("ppo", jax.random.PRNGKey(5))
+    _, params = random_params("ppo", jax.random.PRNGKey(5))
     checkpoint.save(tmp_path, 7, params, CONFIGS["ppo"])
     policy = checkpoint.load_policy(tmp_path)
     traj, _ = jax.jit(lambda k: rollout(make_paper_eval(), policy, k))(jax.random.PRNGKey(0))
@@ -99,7 +74,7 @@ def test_loaded_policy_runs_inside_a_jitted_rollout(tmp_path):
 
 
 def test_stochastic_policy_samples_around_the_mean(tmp_path):
-    _, params = _params("sac", jax.random.PRNGKey(6))
+    _, params = random_params("sac", jax.random.PRNGKey(6))
     checkpoint.save(tmp_path, 1, params, CONFIGS["sac"])
     policy = checkpoint.load_policy(tmp_path, deterministic=False)
     obs = jnp.full((6,), 3.0)
@@ -117,7 +92,7 @@ def test_bad_paths_and_algorithms_raise(tmp_path):
 
 
 def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
-    _, params = _params("ppo", jax.random.PRNGKey(5))
+    _, params = random_params("ppo", jax.random.PRNGKey(5))
     folder = checkpoint.save(tmp_path / "run", 7, params, CONFIGS["ppo"])
     (folder / checkpoint.CHECKSUM_FILE).unlink()  # unchecked: what the loader itself makes of damaged files
     config_file = folder / checkpoint.CONFIG_FILE
@@ -142,7 +117,7 @@ def test_damaged_checkpoints_are_refused_naming_the_file(tmp_path):
 
 
 def test_a_flipped_bit_or_an_edited_config_is_refused_naming_the_file(tmp_path):
-    _, params = _params("ppo", jax.random.PRNGKey(5))
+    _, params = random_params("ppo", jax.random.PRNGKey(5))
     folder = checkpoint.save(tmp_path, 7, params, CONFIGS["ppo"])
     assert sorted(json.loads((folder / checkpoint.CHECKSUM_FILE).read_text())) == sorted(
         str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() and p.name != checkpoint.CHECKSUM_FILE
@@ -170,8 +145,8 @@ def test_a_flipped_bit_or_an_edited_config_is_refused_naming_the_file(tmp_path):
 
 
 def test_a_save_over_an_existing_step_replaces_it_whole(tmp_path):
-    _, first = _params("sac", jax.random.PRNGKey(1))
-    _, second = _params("sac", jax.random.PRNGKey(2))
+    _, first = random_params("sac", jax.random.PRNGKey(1))
+    _, second = random_params("sac", jax.random.PRNGKey(2))
     checkpoint.save(tmp_path, 5, first, CONFIGS["sac"])
     folder = checkpoint.save(tmp_path, 5, second, CONFIGS["sac"])
     assert [p.name for p in tmp_path.iterdir()] == [folder.name]  # no staging folder left behind
@@ -183,7 +158,7 @@ def test_a_population_stacks_the_seeds_and_acts_like_each_checkpoint(tmp_path):
     folders, expected = [], []
     obs = 3.0 + 2.0 * jax.random.normal(jax.random.PRNGKey(4), (16, 6))
     for seed in range(3):
-        networks_, params = _params("sac", jax.random.PRNGKey(10 + seed))
+        networks_, params = random_params("sac", jax.random.PRNGKey(10 + seed))
         folders.append(checkpoint.save(tmp_path / f"seed{seed}", 5, params, CONFIGS["sac"]))
         expected.append(_reference_actions("sac", networks_, params, obs))
     policy_of, stacked = checkpoint.load_population(folders)
@@ -194,7 +169,7 @@ def test_a_population_stacks_the_seeds_and_acts_like_each_checkpoint(tmp_path):
         return jax.vmap(lambda o: policy.apply(policy.init(jax.random.PRNGKey(0)), o)[0])(obs)
 
     np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(actions))(stacked)), np.stack(expected), atol=1e-5)
-    _, other = _params("apg", jax.random.PRNGKey(1))
+    _, other = random_params("apg", jax.random.PRNGKey(1))
     odd = checkpoint.save(tmp_path / "apg", 5, other, CONFIGS["apg"])
     with pytest.raises(ValueError, match="share one network config"):
         checkpoint.load_population([folders[0], odd])
@@ -207,7 +182,7 @@ def test_population_like_is_what_the_saved_checkpoints_load_as(tmp_path, algo):
     dtypes against a trained run's)."""
     config = RunConfig.default(algo)
     folders = [
-        checkpoint.save(tmp_path / f"seed{seed}", 5, _params(algo, jax.random.PRNGKey(seed), config)[1], config)
+        checkpoint.save(tmp_path / f"seed{seed}", 5, random_params(algo, jax.random.PRNGKey(seed), config)[1], config)
         for seed in range(2)
     ]
     loaded_policy_of, loaded = checkpoint.load_population(folders)
@@ -226,7 +201,7 @@ def test_population_like_is_what_the_saved_checkpoints_load_as(tmp_path, algo):
 
 
 def test_resolve_searches_a_run_folders_depth_skipping_staging_hidden_and_linked_folders(tmp_path):
-    _, params = _params("apg", jax.random.PRNGKey(1))
+    _, params = random_params("apg", jax.random.PRNGKey(1))
     run = tmp_path / "run"
     final = checkpoint.save(run / "checkpoint" / "seed0" / "final", 9, params, CONFIGS["apg"])
     shutil.copytree(final, run / "checkpoint" / "seed0" / "best" / final.name)

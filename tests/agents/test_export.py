@@ -16,7 +16,7 @@ from quadsim_jax import evaluation
 from quadsim_jax.agents import checkpoint, export
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.controllers import CONTROLLERS
-from tests.agents.test_checkpoint import _params
+from tests.agents.fixtures import random_params
 from train import export as export_cli
 
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
@@ -47,7 +47,7 @@ def _checkpoint(tmp_path, name: str, observations: np.ndarray):
     saturate, as a trained policy's do."""
     algo, network, trainer = STRUCTURES[name]
     config = RunConfig.default(algo).replace(network=network, trainer=trainer)
-    _, params = _params(algo, jax.random.PRNGKey(7), config)
+    _, params = random_params(algo, jax.random.PRNGKey(7), config)
     normaliser = running_statistics.init_state(specs.Array((6,), jnp.dtype("float32")))
     params = params._replace(normalizer=running_statistics.update(normaliser, jnp.asarray(observations)))
     unscaled = checkpoint.save(tmp_path / f"{name}-unscaled", 4096, params, config)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from quadsim_jax.agents import driver, snapshot
-from tests.agents.test_trainers import TRAINERS
+from tests.agents.fixtures import TRAINERS
 
 
 def _leaves_equal(a, b) -> None:

@@ -5,42 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from quadsim_jax.agents import apg, driver, ppo, sac
+from quadsim_jax.agents import apg, driver
 from quadsim_jax.agents.configs import RunConfig
+from tests.agents.fixtures import TRAINERS
 
-TRAIN_ENV = {"random_initial_attitude": True, "terminate_on_soft_limit": False, "t_end": 1.0}
-TRAINERS = {
-    "ppo": (
-        ppo,
-        RunConfig.default("ppo").replace(
-            trainer=dict(
-                num_timesteps=16 * 4 * 8 * 6, num_envs=16, batch_size=16, num_minibatches=4, unroll_length=8,
-                num_updates_per_batch=2, num_evals=4,
-            ),
-            network={"policy_hidden_layer_sizes": (8,), "value_hidden_layer_sizes": (16, 16)},
-            env=TRAIN_ENV,
-        ),
-    ),
-    "sac": (
-        sac,
-        RunConfig.default("sac").replace(
-            trainer=dict(
-                num_timesteps=256 + 16 * 600, num_envs=16, min_replay_size=256, batch_size=64,
-                grad_updates_per_step=4, learning_rate=3e-3, num_evals=4,
-            ),
-            network={"hidden_layer_sizes": (16, 16), "per_axis_critic": False},
-            env=TRAIN_ENV,
-        ),
-    ),
-    "apg": (
-        apg,
-        RunConfig.default("apg").replace(
-            trainer=dict(num_timesteps=16 * 16 * 60, num_envs=16, horizon_length=16, num_evals=4, learning_rate=1e-2),
-            network={"hidden_layer_sizes": (8, 8)},
-            env=TRAIN_ENV,
-        ),
-    ),
-}  # fmt: skip
 # The final battery cost, at most this share of zero torque's. PPO learns too slowly per env step for a budget
 # this small: its learning test is tests/train/test_trainers_cli.py::test_short_ppo_run_learns.
 LEARNED = {"sac": 0.6, "apg": 0.4}

@@ -76,10 +76,10 @@ def test_checkpoint_specs_take_an_existing_path_whole_and_split_others_at_the_fi
     import jax
 
     from quadsim_jax.agents import checkpoint
-    from tests.agents.test_checkpoint import CONFIGS, _params
+    from tests.agents.fixtures import CONFIGS, random_params
 
     run = tmp_path / "lr=3e-4"  # a folder name holding '='
-    params = _params("apg", jax.random.PRNGKey(0))[1]
+    params = random_params("apg", jax.random.PRNGKey(0))[1]
     final = checkpoint.save(run / "checkpoint" / "seed0" / "final", 9, params, CONFIGS["apg"])
     monkeypatch.chdir(tmp_path)
     assert compare.split_checkpoint_spec("lr=3e-4") == ("lr=3e-4", "lr=3e-4")  # an existing path, named by itself
