@@ -1,18 +1,98 @@
-"""The study's cached results, read back only when they have the structure the study writes: a damaged or foreign
-file is refused in one line naming it, never a `KeyError` halfway through the report."""
+"""The study's cached results: each agent's batteries computed once into JSON and read back only in the structure
+the study writes (a damaged or foreign file is refused in one line naming it), and the settings they depend on."""
 
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Collection, Sequence
-from typing import Any
+from collections.abc import Callable, Collection, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
-from train.cli import UsageError, read_json
+import jax
+import numpy as np
+
+from quadsim_jax import evaluation, scenarios
+from quadsim_jax.agents import checkpoint
+from quadsim_jax.agents.configs import RunConfig
+from quadsim_jax.evaluation.metrics import METRICS
+from train import study_stats
+from train.cli import UsageError, read_json, write_json
+
+if TYPE_CHECKING:
+    from train.study_plan import Battery
+    from train.study_settings import StudySettings
+
+EVALUATION_SETTINGS = ("episodes", "eval_seed")  # what the cached batteries depend on
 
 
-def battery(path: pathlib.Path, names: Sequence[str], metrics: Collection[str], episodes: int) -> dict[str, Any]:
-    """The cached battery at `path`: per member the paper's test (`metrics` of each of `names`) and `episodes`
-    robust total rewards of each of `names`, its responses and their time; UsageError for any other structure."""
+def check_settings(settings: StudySettings, configs: Mapping[str, RunConfig], out: pathlib.Path) -> None:
+    """Refuses a resume into `out` under other training configs or battery settings; records the latter."""
+    for algo, config in configs.items():
+        folder = out / algo
+        if (folder / "config.json").is_file() and read_json(folder / "config.json") != config.to_dict():
+            raise UsageError(
+                f"--out holds a {algo} training of another config ({folder / 'config.json'}); resume the study with "
+                "the settings it was started with, or give a new --out"
+            )
+    path = out / "evaluation_settings.json"
+    recorded = {name: getattr(settings, name) for name in EVALUATION_SETTINGS}
+    if path.is_file() and read_json(path) != recorded:
+        raise UsageError(
+            f"--out holds a study evaluated with {read_json(path)}, not {recorded}; resume it with "
+            "those settings, or give a new --out"
+        )
+    write_json(path, recorded, indent=None)
+
+
+def battery(
+    name: str,
+    agent: Callable | list[str],
+    settings: StudySettings,
+    folder: pathlib.Path,
+    episodes: Battery,
+    structured: bool = False,
+) -> dict[str, Any]:
+    """The paper's test and robust battery of a classical controller (designed on the nominal model, with a
+    scenario's structure if `structured`) or of a learned agent's checkpoints (one folder per seed, evaluated in one
+    program per variant), cached in `folder/<name>.json`."""
+    path = folder / f"{name}.json"
+    if path.is_file():
+        needed = {*METRICS, *map(study_stats.table3_key, METRICS)}
+        return cached_battery(path, episodes.names, needed, settings.episodes)
+    key = jax.random.PRNGKey(settings.eval_seed)
+    where = {"variants": episodes.variants, "env_kwargs": episodes.env_kwargs}
+    if isinstance(agent, list):
+        policy_of, params = checkpoint.load_population(agent)
+        paper = evaluation.evaluate_population(policy_of, params, key, timing_repeats=1, **where)
+        robust = evaluation.evaluate_robust_population(policy_of, params, key, settings.episodes, **where)
+        members = list(zip(evaluation.members(paper), evaluation.members(robust)))
+    else:
+        design = lambda env: agent(scenarios.nominal_design(env, structured))  # noqa: E731
+        members = [
+            (
+                evaluation.evaluate(design, key, timing_repeats=1, **where),
+                evaluation.evaluate_robust(design, key, settings.episodes, **where),
+            )
+        ]
+    named = dict(zip(episodes.variants, episodes.names))
+    lead = episodes.variants[episodes.names.index(episodes.headline)]
+    result = {
+        "paper": [
+            {named[v]: {k: np.asarray(x).tolist() for k, x in r.metrics.items()} for v, r in p.items()}
+            for p, _ in members
+        ],
+        "robust": [
+            {named[v]: np.asarray(r.metrics["total_reward"]).tolist() for v, r in b.items()} for _, b in members
+        ],
+        "responses": [np.asarray(p[lead].trajectory.x).tolist() for p, _ in members],
+        "time": np.asarray(members[0][0][lead].trajectory.time).tolist(),
+    }
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(path, result, indent=None)
+    return result
+
+
+def cached_battery(path: pathlib.Path, names: Sequence[str], metrics: Collection[str], episodes: int) -> dict[str, Any]:
+    """The battery at `path` if it holds `metrics` and `episodes` rewards of each of `names`; else UsageError."""
     result = read_json(path)
     return _checked(path, result, _battery_problem(result, set(names), set(metrics), episodes))
 

@@ -1,6 +1,5 @@
 """The study's entries from its batteries: per agent the paper's test per metric with intervals, its robust
-battery's total reward and the paired comparison against a baseline controller (`episodes`: the `study.Battery`
-the batteries ran)."""
+battery's total reward and paired comparisons (`episodes`: the `study_plan.Battery` the batteries ran)."""
 
 from __future__ import annotations
 
@@ -47,6 +46,32 @@ def agent_summary(
         },
         "train_seconds": train_seconds,
     }
+
+
+def scenario_agents(
+    learned: dict[str, Any],
+    classical: dict[str, Any],
+    seconds: dict[str, float],
+    policies: dict[str, str],
+    controllers: list[str],
+    baseline: str,
+    episodes,
+) -> dict[str, Any]:
+    """One scenario's agents of study.json: the learned ones, each against the best of `controllers` too, then those."""
+    agents = {
+        algo: {**agent_summary("learned", run, classical[baseline], seconds[algo], episodes), "policy": policies[algo]}
+        for algo, run in learned.items()
+    }
+    for name in controllers:
+        agents[name] = agent_summary("classical", classical[name], classical[baseline], None, episodes)
+    if controllers:  # the question of a scenario: does a learned agent beat every classical controller?
+        best = max(controllers, key=lambda n: agents[n]["robust"]["total_reward"]["mean"])
+        for algo, run in learned.items():
+            agents[algo]["robust"]["versus_best_classical"] = {
+                "agent": best,
+                **paired("learned", run, classical[best], episodes),
+            }
+    return agents
 
 
 def _robust(runs: dict[str, Any], episodes) -> list[np.ndarray]:

@@ -10,9 +10,10 @@ from quadsim_jax import make_paper_eval, rollout
 from quadsim_jax.agents.configs import RunConfig
 from quadsim_jax.controllers import lqr
 from tests import paper_reference as ref
-from train import cli, study, study_report
+from tests.train.helpers import PPO
+from train import cli, flags, study, study_plan, study_report, study_settings
 
-TINY_PPO = "ppo=--num-timesteps 20000 --num-envs 32 --batch-size 32 --num-minibatches 4 --num-evals 2 --num-eval-envs 4"
+TINY_PPO = f"ppo={PPO}"
 
 
 @pytest.mark.slow
@@ -123,8 +124,8 @@ def test_a_learned_win_needs_the_probability_and_a_difference_above_zero():
 
 
 def test_a_scenario_study_adds_the_model_based_bound():
-    assert study.default_controllers(None) == "PID,LQR,LQG,MPC"
-    assert study.default_controllers("lag") == "PID,LQR,LQG,MPC,NMPC"
+    assert study_settings.default_controllers(None) == "PID,LQR,LQG,MPC"
+    assert study_settings.default_controllers("lag") == "PID,LQR,LQG,MPC,NMPC"
 
 
 @pytest.mark.parametrize(
@@ -173,34 +174,32 @@ def test_an_empty_controllers_flag_studies_no_classical_controller_and_no_flag_t
     class Reached(Exception):
         pass
 
-    def study_scenario(episodes, configs, args, controllers, folder, clock):
-        seen.append(controllers)
+    def study_scenario(plan, scenario, folder, clock):
+        seen.append(list(plan.settings.controllers))
         raise Reached
 
     monkeypatch.setattr(study, "study_scenario", study_scenario)
     for index, given in enumerate((["--controllers", ""], ["--controllers", "none"], [])):
         with pytest.raises(Reached):
             study.main("study", ["--algos", "ppo", "--out", str(tmp_path / f"s{index}"), *given])
-    assert seen == [[], [], study.CONTROLLER_DEFAULTS.split(",")]
+    assert seen == [[], [], study_settings.CONTROLLER_DEFAULTS.split(",")]
 
 
 def test_asks_for_help_knows_argparses_abbreviations():
-    from train import flags
-
     parser = flags.build_parser("ppo")
     for tokens in (["-h"], ["--help"], ["--he"], ["--num-envs", "32", "--help"]):
-        assert study.asks_for_help(parser, tokens), tokens
+        assert study_plan.asks_for_help(parser, tokens), tokens
     for tokens in (["--num-envs", "32"], ["--", "-h"], []):
-        assert not study.asks_for_help(parser, tokens), tokens
+        assert not study_plan.asks_for_help(parser, tokens), tokens
 
 
 def test_the_best_checkpoints_are_chosen_only_where_every_seed_kept_one(tmp_path):
     metrics = {"checkpoints": ["f0", "f1"], "best_checkpoints": ["b0", "b1"]}
     run = tmp_path / "ppo"
-    assert study.chosen_checkpoints(metrics, "best", run) == ("best", [str(run / "b0"), str(run / "b1")])
-    assert study.chosen_checkpoints(metrics, "final", run) == ("final", [str(run / "f0"), str(run / "f1")])
+    assert study_plan.chosen_checkpoints(metrics, "best", run) == ("best", [str(run / "b0"), str(run / "b1")])
+    assert study_plan.chosen_checkpoints(metrics, "final", run) == ("final", [str(run / "f0"), str(run / "f1")])
     none_kept = {"checkpoints": ["f0", "/elsewhere/f1"], "best_checkpoints": []}  # evaluations all failed
-    assert study.chosen_checkpoints(none_kept, "best", run) == ("final", [str(run / "f0"), "/elsewhere/f1"])
+    assert study_plan.chosen_checkpoints(none_kept, "best", run) == ("final", [str(run / "f0"), "/elsewhere/f1"])
 
 
 def test_table_3s_goal_takes_rise_settling_and_error_per_seed_and_the_overshoot_on_average():

@@ -56,6 +56,7 @@ def test_the_study_runs_a_users_scenario_named_on_the_command_line(tmp_path, use
     out = tmp_path / "study"
     argv = ["--algos", "", "--controllers", "LQR", "--episodes", "2", "--scenarios", f"{user_module}:SLOW_MOTORS"]
     assert study.main("study", [*argv, "--out", str(out)]) == 0
+    assert capsys.readouterr().out.startswith(f"study of LQR: results in {out}\n")  # the folder comes first
     result = json.loads((out / "study.json").read_text())
     entry = result["scenarios"]["slow-motors"]
     assert entry["settings"] == {"actuator_tau": 0.06} and entry["title"] == "slow motors"
