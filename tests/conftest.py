@@ -13,19 +13,25 @@ import tempfile
 import pytest
 
 import quadsim_jax  # noqa: F401
-from train import flags
 
 CACHE = "quadsim_jax_compilation_cache"  # the key of the folder in a pytest-xdist worker's input
+MIN_COMPILE_SECONDS = 0.1  # the programs cached: those that took this long to compile, as `python -m train` does
 _FOLDER = pytest.StashKey[str]()
 
 
 def pytest_configure(config):
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
     worker = getattr(config, "workerinput", None)
     folder = worker[CACHE] if worker else tempfile.mkdtemp(prefix="quadsim-jax-test-cache-")
     config.stash[_FOLDER] = folder
-    flags.use_compilation_cache(folder)
+    compilation_cache.reset_cache()  # a cache JAX opened already gives way to this folder
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_enable_compilation_cache", True)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = str(flags.CACHED_COMPILE_SECONDS)
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = str(MIN_COMPILE_SECONDS)
 
 
 @pytest.hookimpl(optionalhook=True)
