@@ -30,7 +30,7 @@ _ARM_COLOR = (0.2, 0.2, 0.2)
 _ROTOR_COLOR = (0.25, 0.3, 0.4)
 _SPIN_COLOR = (0.85, 0.45, 0.0)
 _GHOST_MIX = 0.78
-# Jitted: two small programs compiled once, not every operation of them on its first call (0.6 s per GIF).
+# Jitted: two small programs compiled once, not every operation of them on its first call.
 _rotation = jax.jit(dynamics.rotation_matrix)
 _wrap = jax.jit(dynamics.wrap_angle)
 
