@@ -37,7 +37,7 @@ def iqm(values, axis: int | None = None) -> float | np.ndarray:
     """The interquartile mean: the mean of the middle 50 % (scipy's `trim_mean` with 25 % cut at each end).
 
     With `axis=None` over the finite values of `values`; with an axis, along it (every value taken as is)."""
-    from scipy import stats  # here, not at the top: importing scipy.stats costs a trainer's command 0.5 s
+    from scipy import stats  # here, not at the top: importing scipy.stats slows every trainer's start
 
     if axis is not None:
         return stats.trim_mean(np.asarray(values, np.float64), 0.25, axis=axis)
