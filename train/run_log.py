@@ -13,7 +13,6 @@ import numpy as np
 
 from quadsim_jax import files
 from quadsim_jax.evaluation import statistics
-from train.tensorboard import EventWriter
 
 BASE_COLUMNS = ("agent", "seed", "env_steps", "wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes")
 
@@ -57,8 +56,10 @@ class RunLog:
             return
         writer = self._writers.get((agent, seed))
         if writer is None:
+            from tensorboardX import SummaryWriter  # where torch is installed it imports torch: only once it logs
+
             folder = self._board / agent / f"seed{seed}" if agent else self._board / f"seed{seed}"
-            writer = self._writers[agent, seed] = EventWriter(folder)
+            writer = self._writers[agent, seed] = SummaryWriter(str(folder))
         for name, value in row.items():
             if name not in ("agent", "seed", "env_steps") and math.isfinite(value):
                 writer.add_scalar(name.replace("training/", "train/"), value, row["env_steps"])

@@ -1,54 +1,40 @@
-"""The TensorBoard event files of `train.tensorboard`, read back with tensorboardX's protocol buffers."""
+"""A run's TensorBoard events, as `train.run_log.RunLog` writes them through tensorboardX, read back by TensorBoard."""
 
-from __future__ import annotations
-
-import struct
+import math
 
 import pytest
 
-from train import tensorboard
+from tests.train.helpers import scalars
+from train.run_log import RunLog
+
+ENTRIES = [
+    {"env_steps": 0, "wall_s": 1.5, "sps": 0.0, "eval_mean": -3.25, "eval_ci95": 0.5, "eval_episodes": 4},
+    {"env_steps": 40_960, "wall_s": 9.0, "sps": 4_096.0, "eval_mean": -1.5, "eval_ci95": 0.25, "eval_episodes": 4},
+    {"env_steps": 2**40, "wall_s": 20.0, "sps": 1e6, "eval_mean": -0.95, "eval_ci95": math.nan, "eval_episodes": 1},
+]
+LOSSES = [math.nan, 1e-3, 2.5e-4]  # the first report comes before any update
 
 
-def test_crc32c_matches_the_standard_check_value():
-    assert tensorboard.crc32c(b"123456789") == 0xE3069283  # CRC-32C's catalogued check value
-    assert tensorboard.crc32c(b"") == 0
+def test_each_report_is_one_scalar_per_finite_value_at_its_env_step(tmp_path):
+    log = RunLog(tmp_path, agent="ppo")
+    for seed in (0, 3):
+        for entry, loss in zip(ENTRIES, LOSSES):
+            log.add(seed, {**entry, "training/loss": loss})
+    log.close()
+    assert sorted(p.name for p in (tmp_path / "tensorboard").iterdir()) == ["seed0", "seed3"]
+    read = scalars(tmp_path / "tensorboard" / "seed3")
+    assert set(read) == {"wall_s", "sps", "eval_mean", "eval_ci95", "eval_episodes", "train/loss"}
+    for tag in ("wall_s", "sps", "eval_mean", "eval_episodes"):
+        assert read[tag] == [(e["env_steps"], pytest.approx(e[tag], rel=1e-7)) for e in ENTRIES], tag
+    assert read["eval_ci95"] == [(0, 0.5), (40_960, 0.25)]  # a non-finite value is left out
+    assert read["train/loss"] == [(40_960, pytest.approx(1e-3, rel=1e-7)), (2**40, pytest.approx(2.5e-4, rel=1e-7))]
+    assert scalars(tmp_path / "tensorboard" / "seed0") == read
 
 
-def _records(data: bytes) -> list[bytes]:
-    """The payloads of a TFRecord file, each frame's checksums verified with tensorboardX's masked CRC-32C."""
-    from tensorboardX.record_writer import masked_crc32c as masked
-
-    out, offset = [], 0
-    while offset < len(data):
-        header = data[offset : offset + 8]
-        (length,) = struct.unpack("<Q", header)
-        assert struct.unpack("<I", data[offset + 8 : offset + 12])[0] == masked(header)
-        payload = data[offset + 12 : offset + 12 + length]
-        assert struct.unpack("<I", data[offset + 12 + length : offset + 16 + length])[0] == masked(payload)
-        out.append(payload)
-        offset += 16 + length
-    assert offset == len(data)
-    return out
-
-
-def test_event_file_holds_the_scalars_as_tensorboard_reads_them(tmp_path):
-    from tensorboardX.proto import event_pb2
-
-    writer = tensorboard.EventWriter(tmp_path / "seed0")
-    scalars = [("eval_mean", -3.25, 0), ("eval_mean", -1.5, 40_960), ("train/loss", 1e-3, 2**40)]
-    for tag, value, step in scalars:
-        writer.add_scalar(tag, value, step)
-    writer.close()
-    (path,) = (tmp_path / "seed0").glob("events.out.tfevents.*")
-    events = [event_pb2.Event.FromString(payload) for payload in _records(path.read_bytes())]
-    assert events[0].file_version == "brain.Event:2" and events[0].wall_time > 0
-    read = [(e.summary.value[0].tag, e.summary.value[0].simple_value, e.step) for e in events[1:]]
-    assert [(tag, step) for tag, _, step in read] == [(tag, step) for tag, _, step in scalars]
-    assert [value for _, value, _ in read] == pytest.approx([value for _, value, _ in scalars], rel=1e-7)
-    assert all(e.wall_time >= events[0].wall_time for e in events[1:])
-
-
-def test_negative_steps_round_trip():
-    from tensorboardX.proto import event_pb2
-
-    assert event_pb2.Event.FromString(tensorboard.event(1.0, -7, "x", 2.0)).step == -7
+def test_a_folder_of_several_agents_logs_each_under_its_name(tmp_path):
+    log = RunLog(tmp_path)
+    log.add(0, ENTRIES[1], agent="a2c")
+    log.add(0, ENTRIES[1], agent="sac")
+    log.close()
+    for agent in ("a2c", "sac"):
+        assert scalars(tmp_path / "tensorboard" / agent / "seed0")["eval_mean"] == [(40_960, -1.5)]

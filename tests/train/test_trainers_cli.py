@@ -17,7 +17,7 @@ from PIL import Image
 from quadsim_jax import make_paper_eval, make_params, rollout, stateless
 from quadsim_jax.agents import checkpoint, ppo
 from quadsim_jax.agents.configs import ALGORITHMS, RunConfig
-from tests.train.helpers import REPO
+from tests.train.helpers import REPO, scalars
 from train import flags, study_report, trainers
 
 TINY = ["--num-envs", "32", "--num-evals", "2"]
@@ -104,7 +104,7 @@ def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
     assert all(math.isfinite(float(r["eval_ci95"])) for r in rows)
     assert any(k.startswith("training/") for k in rows[0]) or any(k.startswith("training/") for k in rows[-1])
     events = list((out / "tensorboard").rglob("events.out.tfevents.*"))
-    assert events and _scalar_tags(events[0]) >= {"eval_mean", "eval_ci95"}
+    assert events and set(scalars(events[0].parent)) >= {"eval_mean", "eval_ci95"}
     assert Image.open(out / "attitude.gif").n_frames >= 10
     assert metrics["best_checkpoints"] and "paper_test_best" in metrics
     assert checkpoint.resolve(out).parent.name == "final"  # a run folder resolves to its final checkpoint
@@ -116,21 +116,6 @@ def _check_run_folder(out: pathlib.Path, algo: str, trainer: dict) -> None:
     assert [(np.shape(x), x.dtype) for x in jax.tree.leaves(like)] == [
         (np.shape(x), x.dtype) for x in jax.tree.leaves(loaded)
     ]
-
-
-def _scalar_tags(path: pathlib.Path) -> set[str]:
-    """The scalar tags of a TensorBoard event file, read back with tensorboardX's own reader."""
-    from tensorboardX.event_file_writer import EventFileWriter  # noqa: F401  (the package is importable)
-    from tensorboardX.proto import event_pb2
-
-    tags, data = set(), path.read_bytes()
-    offset = 0
-    while offset < len(data):
-        length = int.from_bytes(data[offset : offset + 8], "little")
-        event = event_pb2.Event.FromString(data[offset + 12 : offset + 12 + length])
-        tags |= {value.tag for value in event.summary.value}
-        offset += 12 + length + 4
-    return tags
 
 
 BUDGETS = {
