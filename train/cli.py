@@ -56,9 +56,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def run_main(main, argv: list[str]) -> int:
-    """Calls `main(argv)`; a `UsageError` becomes one line on stderr and exit status 2, a `RunFailed`, a failed
-    write (a full disk) or an exhausted memory one line and exit status 1, Ctrl-C one line and exit status 130,
-    each saying how to go on (`set_resume_advice`); the folders it locked are released when it returns."""
+    """Calls `main(argv)`: a usage error (exit 2), failure (1) or Ctrl-C (130) one line saying how to go on."""
     try:
         return int(main(argv) or 0)
     except UsageError as error:
@@ -173,9 +171,7 @@ def make_folder(folder: pathlib.Path, flag: str = "--out") -> pathlib.Path:
 
 
 def lock_folder(folder: pathlib.Path, flag: str = "--out") -> None:
-    """Makes this process `folder`'s only writer until `release_locks` (`run_main` calls it when the command ends):
-    an exclusive lock on `folder/.lock`, which the kernel releases if the process dies however it dies; raises
-    UsageError while another process holds it."""
+    """Makes this process `folder`'s only writer (a lock the kernel frees when it dies); UsageError if another is."""
     folder = make_folder(folder, flag)
     if folder in _held_locks:
         return
@@ -260,12 +256,9 @@ def claim_run_folder(
     overwrite: bool = False,
     resume: bool = False,
     flag: str = "--out",
-    can_overwrite: bool = True,
+    can_overwrite: bool = True,  # whether the command has an --overwrite for the refusal to name
 ) -> pathlib.Path:
-    """Locks `folder` for a run of `kind` (`lock_folder`) and marks it (`mark_run`). An empty folder is taken; one
-    that holds a run this package marked is kept if `resume` and of this kind, emptied of that run's outputs (and
-    nothing else: `run_outputs`) if `overwrite`, and refused otherwise; a folder holding anything else is refused.
-    `can_overwrite`: whether the command has an --overwrite for the refusal to name."""
+    """Locks and marks `folder` for `kind`: taken if empty, kept to resume, emptied to overwrite, else refused."""
     had_lock = (folder / LOCK_FILE).exists()
     lock_folder(folder, flag)
     contents = [p for p in folder.iterdir() if p.name != LOCK_FILE]
@@ -316,8 +309,7 @@ RECOMPUTE = "delete it to recompute it"
 
 
 def read_json(path: pathlib.Path, advice: str = RECOMPUTE) -> Any:
-    """The JSON at `path`; raises UsageError naming the file, with `advice`, if it is not JSON (a file some other
-    program damaged: `write_json` never leaves half a file)."""
+    """The JSON at `path`; UsageError naming the file, with `advice`, if it cannot be read or is not JSON."""
     try:
         return json.loads(pathlib.Path(path).read_text())
     except OSError as error:

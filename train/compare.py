@@ -1,10 +1,4 @@
-"""`python -m train compare`: classical controllers and trained checkpoints on the paper's test (Table 3, Figure 2).
-
-Writes `<out>/comparison.md`, `<out>/comparison.csv`, `<out>/figure2.png` (one episode per variant, the
-paper's test) and `<out>/attitude_<name>.gif` per controller (the nonlinear deterministic episode); with
-`--robust N` also `<out>/robust.md` and `<out>/robust.csv` (N episodes per variant with random references,
-initial attitudes and noise seeds; mean and 95 % confidence interval).
-"""
+"""`python -m train compare`: classical controllers and trained checkpoints on the paper's test (Table 3, Figure 2)."""
 
 from __future__ import annotations
 
@@ -68,8 +62,7 @@ def build_parser(command: str = "compare") -> argparse.ArgumentParser:
 
 
 def split_checkpoint_spec(spec: str) -> tuple[str, str]:
-    """`(name, path)` of a `--checkpoint [NAME=]PATH`: a spec that is an existing path is that path, any other
-    splits at its first '=' (a name holds none; a path may); the name defaults to the path's last folder."""
+    """(name, path) of [NAME=]PATH: an existing path whole, else split at its first '='; the name, else its folder's."""
     name, equals, path = spec.partition("=")
     if os.path.exists(spec) or not equals:
         name, path = "", spec
@@ -77,8 +70,7 @@ def split_checkpoint_spec(spec: str) -> tuple[str, str]:
 
 
 def load_checkpoints(specs: list[str]) -> dict:
-    """`{name: Policy}` for each `[NAME=]PATH`; raises UsageError for a path that holds no readable checkpoint,
-    and for a name already taken (a controller's or another checkpoint's: every column must be one agent)."""
+    """`{name: Policy}` per `[NAME=]PATH`; UsageError for a path holding no checkpoint or a name taken twice."""
     from quadsim_jax.agents.checkpoint import load_policy, resolve
 
     policies = {}

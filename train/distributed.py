@@ -1,26 +1,4 @@
-"""Seeds over the processes of a `jax.distributed` run: the flags, each process's share, gathering on process 0.
-
-`--coordinator HOST:PORT --num-processes P --process-id I` (or JAX's own `JAX_COORDINATOR_ADDRESS`, with the
-process count and id from the flags or from a cluster JAX detects, e.g. SLURM or Open MPI) start the run; with
-neither, nothing is initialised and the command runs as one process. Process I trains `seeds[I::P]` (vmapped in one
-program over that process's local devices, whatever the trainer); every process's
-results then travel to process 0, which alone writes the outputs (run folders, study.json); the others write
-nothing. Inside the run each process is, to every library, a program of its own (`session`).
-
-The results travel through the key-value store of JAX's coordination service (the service that
-`jax.distributed.initialize` starts on process 0), not through device collectives nor a shared folder: it needs
-no shared file system, no device program common to the processes (whose seeds and evaluations differ), carries
-any picklable result (no padding to a common shape) and waits as long as asked (`WAIT_S`). No device collective
-crosses processes, so on CPU the cross-process collectives (gloo by default) are switched off before
-initialising: with gloo on, XLA:CPU routes even the in-process gradient averages of PPO's and APG's devices through it
-(30 times slower per all-reduce, measured here).
-
-Failures are bounded and said in one line (`RunFailed`, exit status 1). Start-up: before JAX's service starts, the
-processes meet on the coordinator's port (`rendezvous`), and one that is missing after `--startup-timeout` seconds
-is named (JAX's own start-up would abort the process after 5 minutes with a C++ stack trace). A process that dies
-later: JAX's recoverable mode keeps process 0 running, whose `gather` sees the peer gone and says so; every
-process's seeds are in its run folder's snapshots, so the same command with `--resume` goes on from them.
-"""
+"""Seeds over the processes of a `jax.distributed` run: the flags, each process's share, gathering on process 0."""
 
 from __future__ import annotations
 
@@ -44,7 +22,7 @@ WAIT_S = 7 * 24 * 3600  # how long a process waits for another's results, and at
 STARTUP_TIMEOUT_S = 60  # default of --startup-timeout
 POLL_S = 5  # how often process 0, waiting for a result, checks that its sender still runs
 CHUNK_BYTES = 1 << 20  # one key-value entry at most: gRPC limits a message's size
-PREFIX = "quadsim_jax/train"
+PREFIX = "quadsim_jax/train"  # results travel through the coordination service's key-value store, under this key
 _calls = itertools.count()
 _process: tuple[int, int] | None = None  # (index, count) of this process while a multi-process session runs
 
@@ -87,7 +65,7 @@ def initialize(args: argparse.Namespace) -> None:
         raise UsageError(f"--num-processes must be at least 1; got {args.num_processes}")
     if args.process_id is not None and not 0 <= args.process_id < (args.num_processes or args.process_id + 1):
         raise UsageError(f"--process-id must be 0 to --num-processes - 1; got {args.process_id}")
-    if not os.environ.get("JAX_CPU_COLLECTIVES_IMPLEMENTATION"):
+    if not os.environ.get("JAX_CPU_COLLECTIVES_IMPLEMENTATION"):  # no device collective crosses processes here
         jax.config.update("jax_cpu_collectives_implementation", None)
     if not os.environ.get("JAX_ENABLE_PREEMPTION_SERVICE"):  # it takes SIGTERM as a notice for sync points
         jax.config.update("jax_enable_preemption_service", False)  # no one here polls: SIGTERM would do nothing
@@ -108,9 +86,7 @@ def initialize(args: argparse.Namespace) -> None:
 
 
 def rendezvous(address: str, count: int, index: int, timeout: float) -> None:
-    """Every process of the run meets process 0 on `address` (its port, before JAX's service takes it) within
-    `timeout` seconds; raises RunFailed naming the address and the processes missing, UsageError for a bad address.
-    """
+    """Every process meets process 0 on `address` within `timeout` s; RunFailed naming the missing ones."""
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise UsageError(f"--coordinator must be HOST:PORT with a port in 1..65535; got {address!r}")
@@ -178,14 +154,7 @@ def _meet_as_peer(address: str, host: str, port: int, count: int, index: int, de
 
 @contextlib.contextmanager
 def session(args: argparse.Namespace) -> Iterator[None]:
-    """`initialize(args)`, then, in a multi-process run, the command runs with `jax.process_count()` 1,
-    `jax.process_index()` 0, `jax.devices()` this process's devices and `jax.pmap` over them by default.
-
-    orbax reads these to make every process take part in each checkpoint's save and load, and a `pmap` given
-    no devices would span every process's. Here each process trains seeds of its own and process 0 alone saves
-    and loads, so they must see one process, as when it runs alone (a seed then trains as in a one-process run);
-    only this module's functions (`process_index`, `gather`, ...) know the others.
-    """
+    """`initialize(args)`, then the command runs as a one-process program seeing this process's devices only."""
     global _process
     initialize(args)
     from jax._src import distributed
@@ -194,6 +163,7 @@ def session(args: argparse.Namespace) -> Iterator[None]:
     if state.client is None or (state.num_processes or 1) == 1:
         yield
         return
+    # Each process trains its own seeds and process 0 alone saves: orbax and pmap must see one process.
     saved = jax.process_count, jax.process_index, jax.device_count, jax.devices, jax.pmap
     _process = state.process_id, state.num_processes
     local_devices = jax.local_devices
@@ -212,16 +182,14 @@ def session(args: argparse.Namespace) -> Iterator[None]:
 
 
 def _wait_for_peers_to_leave(client, count: int, deadline: float) -> None:
-    """Waits until no other process is connected (recoverable mode skips JAX's own shutdown barrier), or until
-    `deadline`."""
+    """Waits until no other process is connected, or until `deadline`."""
+    # recoverable mode skips JAX's own shutdown barrier
     while time.monotonic() < deadline and set(client.get_live_nodes(list(range(count)))) - {0}:
         time.sleep(0.1)
 
 
 def _local_pmap(pmap, devices: list):
-    """`pmap` whose default devices are `devices[:n]`, `n` the mapped axis' size (the first argument's leading
-    axis; all of `devices` where the first argument is not mapped): without devices, `jax.pmap` in a
-    multi-process run maps over every process's devices as one computation."""
+    """`pmap` whose default devices are `devices[:n]`, `n` the mapped axis' size, never another process's."""
 
     def local_pmap(fun, *args, **kwargs):
         if kwargs.get("devices") is not None:
@@ -277,11 +245,8 @@ def describe(seeds: list[int]) -> str:
 
 
 def gather(value: Any) -> list[Any] | None:
-    """Every process's `value` in process order, on process 0; None on the others.
-
-    Every process must call `gather` and `broadcast` in the same order (each call has its own keys).
-    """
-    key = f"{PREFIX}/gather/{next(_calls)}"
+    """Every process's `value` in process order, on process 0; None on the others (every process calls it)."""
+    key = f"{PREFIX}/gather/{next(_calls)}"  # every process calls gather and broadcast in the same order
     if process_count() == 1:
         return [value]
     client = _client()
@@ -333,8 +298,7 @@ def _has(client, key: str) -> bool:
 
 
 def _take(client, key: str, sender: int) -> bytes:
-    """`_get` of `sender`'s value, then the entries are deleted (only process 0 reads a gathered value); raises
-    RunFailed if the sender stops before it has sent it."""
+    """`_get` of `sender`'s value, then its entries deleted; RunFailed if the sender stops before sending it."""
     while True:
         try:
             client.blocking_key_value_get_bytes(f"{key}/chunks", POLL_S * 1000)

@@ -1,10 +1,4 @@
-"""`python -m train export RUN_OR_CHECKPOINT --to c|onnx`: a trained policy for the test bench.
-
-`--to c` writes `quadsim_policy.h` and `quadsim_policy.c` (C99, `<math.h>` only, float32, no allocation) and, where
-a C compiler is found, compiles them with `-Wall -Wextra -Werror` and checks them against the JAX policy on the
-robust battery's observations; `--to onnx` writes `quadsim_policy.onnx` (the `export` extra) and checks it with
-onnxruntime where installed. `quadsim_jax.agents.export` does the same from Python.
-"""
+"""`python -m train export RUN_OR_CHECKPOINT --to c|onnx`: a trained policy for the test bench."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""The flags of `python -m train {ppo,sac,apg}`, generated from `RunConfig`: one flag per field, its default and
-help from the field, grouped by section; `run_config` turns parsed flags back into the tree."""
+"""The flags of `python -m train {ppo,sac,apg}`, one per `RunConfig` field, and the config parsed flags give."""
 
 from __future__ import annotations
 
@@ -38,8 +37,7 @@ class RunOptions(NamedTuple):
 
 
 def check_seed(seed: int, flag: str, count: int = 1, why: str = "") -> None:
-    """Raises UsageError unless `seed` and the `count - 1` seeds after it are in [0, 2**32): a key is
-    `jax.random.PRNGKey(seed)`, 32 bits, so a larger seed would repeat a smaller one's key (or overflow)."""
+    """UsageError unless `seed` to `seed + count - 1` are in [0, 2**32), each a key of its own."""
     if not 0 <= seed <= SEED_LIMIT - count:
         high = "2**32 - 1" if count == 1 else f"2**32 - {count:,d}"
         because = why or "keys are jax.random.PRNGKey(seed), 32 bits"
@@ -73,9 +71,7 @@ CACHED_COMPILE_SECONDS = 0.1  # JAX caches programs that took this long to compi
 
 
 def use_compilation_cache(folder: str) -> None:
-    """Turns JAX's persistent compilation cache on in `folder` for every program that took at least
-    `CACHED_COMPILE_SECONDS` to compile (`$JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS` wins), in place of any folder
-    `$JAX_COMPILATION_CACHE_DIR` named; '' turns it off."""
+    """Turns JAX's persistent compilation cache on in `folder` in place of any other ('' turns it off)."""
     import jax
     from jax.experimental.compilation_cache import compilation_cache
 

@@ -1,5 +1,4 @@
-"""What a training run reports after it trains: the paper's test of every seed's final and best checkpoints (one
-program per variant, compiled while training runs), the robust test, the tables, figures and the printed summary."""
+"""What a training run reports after it trains: its checkpoints' paper's and robust tests, tables and figures."""
 
 from __future__ import annotations
 
@@ -22,8 +21,7 @@ VALIDATION_CURVE_LABEL = "validation reward\n(mean of {episodes} episodes)"  # t
 
 
 def compile_paper_test(config: RunConfig, seeds: int) -> concurrent.futures.Future:
-    """The paper's test compiled in a thread while training compiles and runs, for the final and best checkpoints
-    of `seeds` seeds of `config`: a future of the `policy_of` whose programs `evaluate_population` then keeps."""
+    """A future of the `policy_of` whose paper's test compiles in a thread while `seeds` seeds of `config` train."""
 
     def compile_test():
         policy_of, params = checkpoint.population_like(config, 2 * seeds)
@@ -69,8 +67,7 @@ def write_training_curve(algo, seeds, runs, episodes: int, out: pathlib.Path) ->
 
 
 def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
-    """The attitude animation, the three-axis step response and Figure 2 of the final policies; the GIF is encoded
-    in a thread while matplotlib draws the figures."""
+    """The final policies' attitude GIF (encoded in a thread), three-axis step response and Figure 2."""
     variant = "nonlinear-deterministic"
     caption = f"{algo.upper()} seed {seeds[0]} (final), paper's test, {variant}"
     frames, fps = evaluation.attitude_frames(paper[variant].trajectory, caption=caption)
@@ -89,9 +86,7 @@ def write_figures(algo, seeds, paper, per_seed, out: pathlib.Path) -> None:
 def evaluate_checkpoints(
     algo: str, folders: dict[str, list], eval_episodes: int, out: pathlib.Path, policy_of: Callable | None = None
 ):
-    """The paper's test for every seed's checkpoint of each kind ("final", "best"), all in one program per variant,
-    and the robust test of `eval_episodes` episodes (if any) for the final ones; tables and printout. `policy_of`
-    (`checkpoint.population_like`'s, of the checkpoints' run config) runs the programs compiled for it."""
+    """The paper's test of each kind's checkpoints in one program per variant, the final ones' robust test, tables."""
     kinds = [kind for kind in folders if folders[kind]]
     count = {kind: len(folders[kind]) for kind in kinds}
     seeds = max(count.values())
@@ -154,8 +149,7 @@ def summaries(results: dict[str, Any]) -> dict[str, Any]:
 
 
 def check_evaluation_memory(config: RunConfig, paper_test: bool = True) -> None:
-    """Raises ValueError, before training, if the evaluation after it cannot fit here: the paper's test of every
-    seed's final and best checkpoints (`paper_test`) and the robust test of `run.eval_episodes` episodes."""
+    """ValueError, before training, where the paper's or robust test after it cannot fit in memory here."""
     seeds, episodes = config.run.seeds, config.run.eval_episodes
     if paper_test:
         evaluation.check_memory(1, 2 * seeds, advice="train fewer --seeds", robust=False)

@@ -1,5 +1,4 @@
-"""The record of a training run: its progress lines, `training_log.csv` (one row per progress report and seed) and
-TensorBoard events."""
+"""The record of a training run: its progress lines, `training_log.csv` and TensorBoard events."""
 
 from __future__ import annotations
 
@@ -24,9 +23,7 @@ def eval_summary(rewards: Any) -> tuple[float, float, int]:
 
 
 class RunLog:
-    """Appends progress reports to `<out>/training_log.csv` and `<out>/tensorboard/seed<S>/` event files
-    (with `out=None`, a process that writes no outputs, it only keeps the rows); `agent` fills the csv's agent
-    column of a run folder that trains one."""
+    """Appends progress reports to `out`'s `training_log.csv` and `tensorboard/`; with `out=None` keeps the rows."""
 
     def __init__(self, out: pathlib.Path | None, agent: str = ""):
         self.agent = agent
@@ -37,8 +34,7 @@ class RunLog:
             self._board = out / "tensorboard"
 
     def add(self, seed: int, entry: dict[str, Any], agent: str = "") -> None:
-        """Records one seed's progress entry (env_steps, wall_s, sps, eval_mean/ci95/episodes, training/*);
-        `agent` names the agent where one run folder trains several."""
+        """Records one seed's progress entry; `agent` names the agent where one run folder trains several."""
         mean, half, n = entry["eval_mean"], entry["eval_ci95"], entry["eval_episodes"]
         row = {
             "agent": agent or self.agent,
@@ -95,8 +91,7 @@ class Progress:
         self.seed_histories: list[list[dict[str, Any]]] = [[] for _ in seeds]
 
     def entry(self, entry: dict[str, Any]) -> None:
-        """Records and prints one history entry of `quadsim_jax.agents.driver.train` (values per seed); the
-        `replayed` entries of a resumed run are recorded, and the last of them said in one line."""
+        """Records and prints one history entry (values per seed); of a resume's replayed entries it says the last."""
         self.history.append(entry)
         for i, seed in enumerate(self.seeds):
             self.seed_histories[i].append(_seed_entry(entry, i))

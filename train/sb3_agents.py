@@ -1,12 +1,4 @@
-"""`python -m train sb3`: the paper's Stable-Baselines3 agents (PPO, SAC, TD3, A2C, DDPG) through the adapter.
-
-Each agent trains with Stable-Baselines3's defaults ("MlpPolicy") on `QuadSimVecEnv` (random references,
-as the paper trained; it trained 2 M steps), is saved as `<out>/<algo>.zip`, and is evaluated exactly like
-the JAX agents: `quadsim_jax.evaluation` on the paper's test (`<out>/comparison.md`, `.csv`, `figure2.png`)
-and, with `--robust N`, on N random episodes per variant (`<out>/robust.md`, `.csv`). The evaluation runs the
-model's deterministic `predict` inside the jitted rollout through `jax.pure_callback` (`sb3_policy`), so
-its computation time includes the torch forward pass, as the paper's did.
-"""
+"""`python -m train sb3`: the paper's Stable-Baselines3 agents (PPO, SAC, TD3, A2C, DDPG) through the adapter."""
 
 from __future__ import annotations
 
@@ -166,8 +158,7 @@ EVALUATIONS = 6  # validation reports over a training run, the first before trai
 
 
 def validation_callback(algo: str, args: argparse.Namespace, log: RunLog):
-    """An SB3 callback that scores the policy on a fixed battery of 32 episodes (random references and
-    attitudes) before training, every `timesteps / (EVALUATIONS - 1)` steps and at the end, into `log`."""
+    """An SB3 callback scoring the policy into `log` on 32 fixed episodes, `EVALUATIONS` times from start to end."""
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -211,8 +202,7 @@ def validation_callback(algo: str, args: argparse.Namespace, log: RunLog):
 
 
 def whole_collections(model: Any, timesteps: int) -> tuple[int, str]:
-    """`timesteps` rounded up to what SB3 collects at once (an on-policy rollout of `n_steps` per env, else one
-    step of every env), which `learn` trains anyway; and what that unit is."""
+    """`timesteps` rounded up to whole SB3 collections (which `learn` trains anyway), and that unit's name."""
     from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
     envs = model.n_envs

@@ -1,5 +1,4 @@
-"""The study's cached results: each agent's batteries computed once into JSON and read back only in the structure
-the study writes (a damaged or foreign file is refused in one line naming it), and the settings they depend on."""
+"""The study's cached batteries: computed once into JSON, read back only in the structure the study writes."""
 
 from __future__ import annotations
 
@@ -51,9 +50,7 @@ def battery(
     episodes: Battery,
     structured: bool = False,
 ) -> dict[str, Any]:
-    """The paper's test and robust battery of a classical controller (designed on the nominal model, with a
-    scenario's structure if `structured`) or of a learned agent's checkpoints (one folder per seed, evaluated in one
-    program per variant), cached in `folder/<name>.json`."""
+    """A classical controller's or a learned agent's seeds' paper's test and robust battery, cached in `folder`."""
     path = folder / f"{name}.json"
     if path.is_file():
         needed = {*METRICS, *map(study_stats.table3_key, METRICS)}

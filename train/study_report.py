@@ -1,5 +1,4 @@
-"""The study's report: `study.md` (Table 3 with intervals beside the paper's rows, then the scenarios' tables),
-`study.png` and, for a study of scenarios, `scenarios.png`."""
+"""The study's report: `study.md`, `study.png` and, for a study of scenarios, `scenarios.png`."""
 
 from __future__ import annotations
 
@@ -64,8 +63,7 @@ def _table(agents: dict[str, Any], entry: str) -> list[str]:
 
 
 def _goal_cell(kind: str, goal: tuple[list[bool], float], first_seed: int) -> str:
-    """ "k / n seeds (not seed ...), overshoot x %: met" for a learned agent, "met" or "not met" for a classical
-    controller."""
+    """Table 3's goal for a learned agent (`k / n seeds ..., overshoot x %: met`), or `met` / `not met`."""
     within, overshoot = goal
     met = all(within) and overshoot <= OVERSHOOT_GOAL
     if kind != "learned":
@@ -76,8 +74,7 @@ def _goal_cell(kind: str, goal: tuple[list[bool], float], first_seed: int) -> st
 
 
 def write_markdown(study: dict[str, Any], path: pathlib.Path) -> None:
-    """Table 3 of the study's agents (mean and 95 % CI) beside the paper's own rows, as the paper measures it
-    and on all three axes, then the robust battery."""
+    """`study.md`: Table 3 with intervals beside the paper's rows, as the paper measures it and on three axes."""
     agents = study["agents"]
     settings = study["settings"]
     names = list(agents)

@@ -1,5 +1,4 @@
-"""The study's entries from its batteries: per agent the paper's test per metric with intervals, its robust
-battery's total reward and paired comparisons (`episodes`: the `study_plan.Battery` the batteries ran)."""
+"""The study's entries from its batteries: per agent its tests with intervals and its paired comparisons."""
 
 from __future__ import annotations
 
@@ -80,9 +79,7 @@ def _robust(runs: dict[str, Any], episodes) -> list[np.ndarray]:
 
 
 def paired(kind: str, runs: dict[str, Any], baseline: dict[str, Any], episodes) -> dict[str, Any]:
-    """An agent against a classical baseline on the paired battery: the difference of total reward (mean and t CI
-    over seeds of each seed's mean difference, or over episodes for a classical agent) and the probability of
-    beating it with its bootstrap CI over the pairs."""
+    """An agent against a baseline on the paired battery: the reward difference's CI and P(beats it) with its CI."""
     per_seed, (base,) = _robust(runs, episodes), _robust(baseline, episodes)
     gaps = [np.mean(s - base) for s in per_seed] if kind == "learned" else per_seed[0] - base
     pairs = np.concatenate(per_seed), np.tile(base, len(per_seed))

@@ -56,8 +56,7 @@ def _run(command: str, args, given: set[str]) -> int:
 def train_and_evaluate(
     config: RunConfig, out: pathlib.Path, initial: AgentParams | None = None, paper_test: bool = True
 ) -> dict[str, Any] | None:
-    """Trains every seed into `out`, saves its checkpoints and (`paper_test`) runs the paper's test: on process 0
-    metrics.json's summary, which it writes, on the others None."""
+    """Trains every seed into `out`, saves checkpoints, runs the paper's test: process 0's summary, else None."""
     algo, seeds, episodes = config.algo, config.run.seed_list, config.trainer.num_eval_envs
     total, asked = config.trainer.total_steps, config.trainer.num_timesteps
     rounded = f" (num_timesteps {asked:,d} rounded to whole updates)" if total != asked else ""

@@ -1,4 +1,4 @@
-"""User mistakes on the command line of `python -m train sb3` (issue 51's fault pass): each is one line naming the
+"""User mistakes on the command line of `python -m train sb3`: each is one line naming the
 flag and what it allows, exit status 2, before anything is trained or written. Stable-Baselines3 itself is not
 needed: these are refused before it is imported."""
 

@@ -72,7 +72,7 @@ def test_two_processes_train_every_seed_once_as_one_process_does(tmp_path):
     rounding (each seed has its own keys however the seeds are batched), but XLA vectorises a batch of 3
     differently from 2 or 1, so the float32 arithmetic of the updates differs in its last bits and training
     carries that into the policy (seed 1 alone in a one-process run gives process 1's numbers bit for bit). Two
-    tiny updates moved the paper-test rewards by 0.06-2.4 % here; 10 % allows for that while the seeds
+    tiny updates move the paper-test rewards by a few percent; 10 % allows for that while the seeds
     themselves differ by factors (-0.97, -20, -5.5).
     """
     two, one = tmp_path / "two", tmp_path / "one"

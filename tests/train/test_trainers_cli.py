@@ -56,10 +56,8 @@ def _random_policy_reward() -> float:
 @pytest.mark.slow
 def test_short_ppo_run_learns(tmp_path):
     """300 k steps of PPO (brax rounds up to 409 600) must at least halve the cost of doing nothing, beat random
-    actions by as much and beat the paper's PPO (Table 3: -1.340, after 2 M steps). The defaults scored -0.951 and
-    -0.952 there, seeds 0 and 1 (jax 0.12.1; the test runs seed 0); on the paper's cost, PPO's until 2026-12-24,
-    -0.936 and -0.938; brax's initialisation, std floor and normaliser, the defaults until 2026-12-23, -4.39 and
-    -5.26.
+    actions by as much and beat the paper's PPO (Table 3: -1.340, after 2 M steps). The defaults score about -0.95
+    there (benchmarks/RESULTS.md); the test runs seed 0.
 
     Doing nothing costs about -16.4 on the paper's test (closed form); random actions do no better. A
     controller that reaches the reference in about a second (the yaw axis needs ~0.7 s at full torque) scores
