@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import quadsim_jax
-from benchmarks import gpu_sweep, paper_baseline, roofline
+from benchmarks import brax_trainers, gpu_sweep, paper_baseline, roofline
 from quadsim_jax.config import EnvConfig
 
 
@@ -188,3 +188,24 @@ def test_sb3_threads_benchmark_times_both_settings(tmp_path):
     result = json.loads((tmp_path / "sb3_threads.json").read_text())
     assert set(result["rates"]) == {str(result["default_threads"]), "1"}
     assert all(rate > 0 for rates in result["rates"].values() for rate in rates) and result["speedup_one_thread"] > 0
+
+
+@pytest.mark.skipif(not brax_trainers.brax_own_trainers_run(), reason="brax's own trainers need jax < 0.10")
+def test_brax_trainers_benchmark_scores_each_seed_of_brax_own_ppo(tmp_path):
+    out = tmp_path / "brax.json"
+    brax_trainers.main(["--algos", "ppo", "--seeds", "2", "--quick", "--out", str(out)])
+    result = json.loads(out.read_text())
+    assert result["lqr"] == pytest.approx(-0.928, abs=5e-4)  # LQR on the paper's test, as the study scores it
+    ppo = result["trainers"]["brax_ppo"]
+    rewards = np.array(ppo["rewards"])
+    assert rewards.shape == (2,) and np.isfinite(rewards).all() and (rewards < 0).all()
+    assert ppo["mean"] == pytest.approx(rewards.mean()) and ppo["worst"] == rewards.min()
+    assert ppo["ci95"][0] <= ppo["mean"] <= ppo["ci95"][1] and ppo["env_steps"] == 20_480
+
+
+@pytest.mark.skipif(brax_trainers.brax_own_trainers_run(), reason="brax's own trainers run on this jax")
+def test_brax_trainers_benchmark_refuses_in_one_line_where_brax_own_trainers_cannot_run(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        brax_trainers.main(["--algos", "ppo", "--seeds", "2", "--out", str(tmp_path / "brax.json")])
+    assert exit_info.value.code == 1 and not (tmp_path / "brax.json").exists()
+    assert "brax's own trainers need jax < 0.10" in capsys.readouterr().err
