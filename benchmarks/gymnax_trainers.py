@@ -1,13 +1,14 @@
 """gymnax-protocol trainers on the gymnax adapter, over seeds: rejax's PPO and SAC, and a purejaxrl-style PPO.
 
 `python -m benchmarks.gymnax_trainers [--seeds 5] [--quick] [--out FILE]` trains each client with its own
-defaults (rejax's, and `purejaxrl_ppo.Config`) on `make_legacy(**TRAINING)`, every seed at once (`jax.vmap` of one
-jitted `train`), then scores each seed's deterministic policy on the paper's test (nonlinear deterministic)
-beside LQR, and writes mean, 95 % CI, worst seed, wall time and env steps per second as JSON.
+defaults (rejax's, and `purejaxrl_ppo.Config`) on `make_legacy(**TRAINING)` or, for the `_ready` clients,
+`make_legacy(**READY)`, every seed at once (`jax.vmap` of one jitted `train`), then scores each seed's deterministic
+policy on the paper's test (nonlinear deterministic, observed as it trained) beside LQR, and writes mean, 95 % CI,
+worst seed, wall time and env steps per second as JSON.
 
 `TRAINING` is the training env of this package's PPO and SAC: random initial attitudes and no soft-limit
 termination (every reward is negative and termination carries no penalty, so a terminating env teaches an agent to
-spin up and end its episodes early).
+spin up and end its episodes early). `READY` adds observations over their limits: the training-ready Gymnasium ids.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 
 from benchmarks import purejaxrl_ppo
 from benchmarks.machine_info import machine
+from quadsim_jax import variants
 from quadsim_jax.adapters import gymnax as gymnax_adapter
 from quadsim_jax.agents.configs import TRAIN_ENVS
 from quadsim_jax.controllers import classical
@@ -34,25 +36,33 @@ from quadsim_jax.rollout import stateless
 
 VARIANT = "nonlinear-deterministic"
 TRAINING = dataclasses.asdict(TRAIN_ENVS["ppo"])
-# client -> (env steps per seed, quick env steps, rejax's algorithm and the settings it is given, else rejax's defaults)
-CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None]] = {
-    "rejax_ppo": (2_000_000, 16_384, ("ppo", {"num_envs": 64})),
-    "rejax_ppo_normalized": (2_000_000, 16_384, ("ppo", {"num_envs": 64, "normalize_observations": True})),
-    "rejax_sac": (200_000, 4_096, ("sac", {"num_envs": 16})),
-    "purejaxrl_ppo": (2_000_000, 16_384, None),
+READY = variants.training_ready(VARIANT)  # the training-ready ids' settings: observations over their limits
+# client -> (env steps per seed, quick env steps, rejax's algorithm and the settings it is given, else rejax's
+# defaults, env settings)
+CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None, dict[str, Any]]] = {
+    "rejax_ppo": (2_000_000, 16_384, ("ppo", {"num_envs": 64}), TRAINING),
+    "rejax_ppo_normalized": (2_000_000, 16_384, ("ppo", {"num_envs": 64, "normalize_observations": True}), TRAINING),
+    "rejax_sac": (200_000, 4_096, ("sac", {"num_envs": 16}), TRAINING),
+    "purejaxrl_ppo": (2_000_000, 16_384, None, TRAINING),
+    "rejax_ppo_ready": (2_000_000, 16_384, ("ppo", {"num_envs": 64}), READY),
+    "rejax_sac_ready": (200_000, 4_096, ("sac", {"num_envs": 16}), READY),
 }
 
 
-def _paper_rewards(policy_of, params) -> np.ndarray:
-    results = paper.evaluate_population(policy_of, params, variants=(VARIANT,), timing_repeats=1)
+def _paper_rewards(policy_of, params, settings: dict[str, Any] | None = None) -> np.ndarray:
+    """Each member's reward on the paper's test, observed as it trained (the `observation_scale` of `settings`)."""
+    env_kwargs = {"observation_scale": (settings or {}).get("observation_scale", "none")}
+    results = paper.evaluate_population(policy_of, params, variants=(VARIANT,), timing_repeats=1, env_kwargs=env_kwargs)
     return np.asarray(results[VARIANT].metrics["total_reward"])
 
 
-def train_rejax(name: str, settings: dict[str, Any], steps: int, seeds: int) -> tuple[np.ndarray, float]:
+def train_rejax(
+    name: str, settings: dict[str, Any], steps: int, seeds: int, env_settings: dict[str, Any] = TRAINING
+) -> tuple[np.ndarray, float]:
     """Paper-test reward per seed and training wall seconds (compile included) of rejax's PPO or SAC."""
     import rejax
 
-    env, params = gymnax_adapter.make_legacy(**TRAINING)
+    env, params = gymnax_adapter.make_legacy(**env_settings)
     algo = rejax.get_algo(name).create(
         env=env,
         env_params=params,
@@ -65,7 +75,7 @@ def train_rejax(name: str, settings: dict[str, Any], steps: int, seeds: int) -> 
     states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), seeds)))
     seconds = time.perf_counter() - start
 
-    return _paper_rewards(lambda state: _mean_action_policy(algo, state), states), seconds
+    return _paper_rewards(lambda state: _mean_action_policy(algo, state), states, env_settings), seconds
 
 
 def _mean_action_policy(algo, state):
@@ -99,10 +109,12 @@ def run(seeds: int = 5, quick: bool = False, clients=tuple(CLIENTS), log=print) 
     lqr = float(paper.evaluate(classical.lqr, variants=(VARIANT,), timing_repeats=1)[VARIANT].metrics["total_reward"])
     results: dict[str, Any] = {"machine": machine(), "seeds": seeds, "quick": quick, "lqr": lqr, "trainers": {}}
     for name in clients:
-        full, short, rejax_algo = CLIENTS[name]
+        full, short, rejax_algo, env_settings = CLIENTS[name]
         total = short if quick else full
         rewards, seconds = (
-            train_purejaxrl(total, seeds) if rejax_algo is None else train_rejax(*rejax_algo, total, seeds)
+            train_purejaxrl(total, seeds)
+            if rejax_algo is None
+            else train_rejax(*rejax_algo, total, seeds, env_settings)
         )
         mean, low, high = mean_ci(rewards)
         results["trainers"][name] = {

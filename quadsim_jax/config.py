@@ -21,6 +21,7 @@ from quadsim_jax.field_ranges import (
     INTEGRATORS,
     MAX_EPISODE_STEPS,
     MAX_SUBSTEPS,
+    OBSERVATION_SCALES,
     PARAM_DEFAULTS,
     PARAM_SHAPES,
     REFERENCE_MODES,
@@ -38,6 +39,7 @@ __all__ = [
     "INTEGRATORS",
     "MAX_EPISODE_STEPS",
     "MAX_SUBSTEPS",
+    "OBSERVATION_SCALES",
     "PARAM_DEFAULTS",
     "PARAM_SHAPES",
     "RATE_INDEX",
@@ -68,6 +70,7 @@ class EnvConfig:
     reference_mode: str = "random"
     random_initial_attitude: bool = False
     terminate_on_soft_limit: bool = True
+    observation_scale: str = "none"  # "limits": each error over its limit (angles pi, rates soft_rate_limit)
     motor_saturation: bool = False
     action_delay: int = 0  # control steps between an action and its effect
     inertia_randomization: float = 0.0  # relative half-width: I_i ~ I_i * U[1 - r, 1 + r]

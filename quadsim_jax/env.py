@@ -23,6 +23,7 @@ from quadsim_jax.integrators import TABLEAUX, second_order_rk_step
 from quadsim_jax.tracking import (
     check_action,
     exceeds_soft_limits,
+    observation,
     reward,
     sanitize_action,
     tracking_error,
@@ -30,7 +31,7 @@ from quadsim_jax.tracking import (
 )
 
 STATE_SIZE = 6  # [phi, phidot, theta, thetadot, psi, psidot]
-OBS_SIZE = STATE_SIZE  # the observation: the state's tracking error
+OBS_SIZE = STATE_SIZE  # the observation: the state's tracking error, scaled as configured
 ACTION_SIZE = 3
 NONFINITE_REWARD = -1.0  # reported for a non-finite step's reward: the floor of rewards inside the soft limits
 
@@ -45,7 +46,7 @@ class EnvState:
     """
 
     x: jax.Array  # (6,) noise-free dynamics state [phi, phidot, theta, thetadot, psi, psidot]
-    obs: jax.Array  # (6,) wrapped tracking error reference - x_measured
+    obs: jax.Array  # (6,) wrapped tracking error reference - x_measured, scaled by observation_scale
     reference: jax.Array  # (6,) reference state; rate references are 0
     torque: jax.Array  # (3,) torque realised over the last step, N m
     action_queue: jax.Array  # (action_delay, 3) actions waiting to take effect
@@ -73,7 +74,8 @@ class EnvState:
 class QuadSimEnv:
     """Quadcopter attitude tracking with QuadSim's rotational dynamics.
 
-    - observation: float (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi).
+    - observation: float (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi); with
+      `observation_scale="limits"` each entry over its limit (angles over pi, rates over `soft_rate_limit`).
     - action: float (3,) in [-1, 1], scaled to torques `a * params.u_limit`; values outside are clipped
       and non-finite entries are replaced by 0 (no torque), so no action can poison the state. One env takes
       shape (3,) exactly (checked when traced: anything else is a ValueError); step a batch with `jax.vmap`.
@@ -164,7 +166,7 @@ class QuadSimEnv:
         terminated = ~(jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(obs)) & jnp.isfinite(r))
         if cfg.terminate_on_soft_limit:
             terminated |= exceeds_soft_limits(x, params)
-        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        obs = observation(jnp.where(jnp.isfinite(obs), obs, 0.0), params, cfg.observation_scale)
         return state.replace(
             x=x,
             measured=measured,
@@ -229,7 +231,9 @@ class QuadSimEnv:
         own = self._or_own(params)
         reference = self._draw_reference(k_ref, own)
         measured = self._measure(k_obs, x, own) if self.config.stochastic else None
-        obs = tracking_error(reference, x if measured is None else measured)
+        obs = observation(
+            tracking_error(reference, x if measured is None else measured), own, self.config.observation_scale
+        )
         dtype = x.dtype
         return EnvState(
             x=x,

@@ -21,6 +21,7 @@ from quadsim_jax.validation import (
 RESET_MODES = ("fresh", "persistent")
 REFERENCE_MODES = ("random", "random_axis", "constant")
 INTEGRATORS = ("dopri5", "rk4", "euler")
+OBSERVATION_SCALES = ("none", "limits")
 
 MAX_SUBSTEPS = 10_000  # sim_freq / control_freq at most
 MAX_EPISODE_STEPS = 10_000_000  # keeps the step count exact in float32 (< 2**24) and in int32
@@ -49,6 +50,7 @@ FIELD_RANGES: dict[str, FieldRange] = {
     "reference_mode": FieldRange("choice", choices=REFERENCE_MODES),
     "random_initial_attitude": FieldRange("bool"),
     "terminate_on_soft_limit": FieldRange("bool"),
+    "observation_scale": FieldRange("choice", choices=OBSERVATION_SCALES),
     "motor_saturation": FieldRange("bool"),
     "action_delay": FieldRange("int", 0, 1000, unit="control steps"),
     "inertia_randomization": FieldRange("real", 0.0, 1.0, high_open=True),

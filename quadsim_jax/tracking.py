@@ -1,5 +1,5 @@
-"""The tracking task's rules as pure functions of one env's arrays: the wrapped error, the quadratic reward, the
-soft-limit termination and the action's sanitising."""
+"""The tracking task's rules as pure functions of one env's arrays: the wrapped error, its observation, the quadratic
+reward, the soft-limit termination and the action's sanitising."""
 
 from __future__ import annotations
 
@@ -39,6 +39,15 @@ def sanitize_action(action: jax.Array) -> jax.Array:
 def tracking_error(reference: jax.Array, x: jax.Array) -> jax.Array:
     """`reference - x` with angle errors wrapped to [-pi, pi)."""
     return dynamics.wrap_angles(reference - x)
+
+
+def observation(error: jax.Array, params: EnvParams, scale: str) -> jax.Array:
+    """The observation of an error (6,): itself for `scale` "none"; for "limits", angles over pi, rates over
+    `soft_rate_limit`."""
+    if scale == "none":
+        return error
+    angles, rates = dynamics.split(error)
+    return dynamics.join((angles / np.pi, rates / params.soft_rate_limit))
 
 
 def reward(error: jax.Array, torque: jax.Array, params: EnvParams) -> jax.Array:

@@ -1,4 +1,11 @@
-"""The paper's four variants, in one table (name, display title, Gymnasium id and env settings), and its step test."""
+"""The paper's four variants, in one table (name, display title, Gymnasium ids and env settings), and its step test.
+
+Each variant has two Gymnasium ids: the paper's (`gym_id`) and a training-ready one (`training_id`) for an external
+trainer at its own defaults, with `TRAINING_READY`'s settings: observations over their limits (within about
+[-1, 1]), random initial attitudes, and no soft-limit termination (every reward is negative and termination
+carries no penalty, so a terminating env teaches an agent to end its episodes early). Score a policy trained
+there on the paper's test with `env_kwargs={"observation_scale": "limits"}`.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +32,11 @@ class Variant:
         """The `quadsim_jax.make` keywords that select this variant."""
         return {"nonlinear": self.nonlinear, "stochastic": self.stochastic}
 
+    @property
+    def training_id(self) -> str:
+        """The Gymnasium id of this variant with `TRAINING_READY`'s settings."""
+        return self.gym_id.replace("-v0", "Training-v0")
+
 
 VARIANTS: tuple[Variant, ...] = (
     Variant("linear-deterministic", "linear deterministic", "quadsim_jax/LinearDeterministic-v0", False, False),
@@ -33,12 +45,17 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("nonlinear-stochastic", "nonlinear stochastic", "quadsim_jax/NonlinearStochastic-v0", True, True),
 )
 NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
+TRAINING_READY: dict[str, Any] = {
+    "observation_scale": "limits",
+    "random_initial_attitude": True,
+    "terminate_on_soft_limit": False,
+}
 
 
 def get(name: str) -> Variant:
-    """The variant called `name` (its name, title or Gymnasium id); raises ValueError naming the choices."""
+    """The variant called `name` (its name, title or a Gymnasium id); raises ValueError naming the choices."""
     for variant in VARIANTS:
-        if name in (variant.name, variant.title, variant.gym_id):
+        if name in (variant.name, variant.title, variant.gym_id, variant.training_id):
             return variant
     raise ValueError(f"variant must be one of {', '.join(NAMES)}; got {name!r}")
 
@@ -49,17 +66,25 @@ def select(names: tuple[str, ...] | list[str] | None = None) -> tuple[Variant, .
 
 
 def register_gymnasium() -> None:
-    """Registers the four variants with Gymnasium (`gymnasium.make`, `gymnasium.make_vec`); idempotent."""
+    """Registers the four variants' paper and training-ready ids with Gymnasium (`gymnasium.make`,
+    `gymnasium.make_vec`); idempotent."""
     import gymnasium
 
     for variant in VARIANTS:
-        if variant.gym_id not in gymnasium.registry:
-            gymnasium.register(
-                id=variant.gym_id,
-                entry_point="quadsim_jax.adapters.gymnasium:make_env",
-                vector_entry_point="quadsim_jax.adapters.gymnasium:QuadSimVectorEnv",
-                kwargs=variant.settings,
-            )
+        for gym_id, settings in ((variant.gym_id, variant.settings), (variant.training_id, training_ready(variant))):
+            if gym_id not in gymnasium.registry:
+                gymnasium.register(
+                    id=gym_id,
+                    entry_point="quadsim_jax.adapters.gymnasium:make_env",
+                    vector_entry_point="quadsim_jax.adapters.gymnasium:QuadSimVectorEnv",
+                    kwargs=settings,
+                )
+
+
+def training_ready(variant: Variant | str) -> dict[str, Any]:
+    """The `quadsim_jax.make` keywords of a variant (or its name) with `TRAINING_READY`'s settings."""
+    variant = get(variant) if isinstance(variant, str) else variant
+    return {**variant.settings, **TRAINING_READY}
 
 
 PAPER_INITIAL_STATE = (np.pi / 4, 0.0, 0.0, 0.0, 0.0, 0.0)

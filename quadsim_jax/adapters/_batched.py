@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from quadsim_jax import dynamics
+from quadsim_jax import dynamics, tracking
 from quadsim_jax.config import PARAM_DEFAULTS, RATE_INDEX, EnvParams, make_params
 from quadsim_jax.env import ACTION_SIZE, OBS_SIZE, EnvState, QuadSimEnv, make, select
 
@@ -132,7 +132,8 @@ def _from_words(words: jax.Array, shape: tuple[int, ...], dtype: jnp.dtype) -> j
 
 
 def observation_bound(env: QuadSimEnv) -> np.ndarray:
-    """(6,) bound on |observation|: pi on angle errors, a momentum bound on rate errors (plus the reference's).
+    """(6,) bound on |observation|: pi on angle errors, a momentum bound on rate errors (plus the reference's),
+    scaled as the observation is (`observation_scale`).
 
     Rates: |I w| grows at most by the torque norm (Euler's equations keep |L| under zero torque), from at
     most the soft limit (or the initial rates) under the heaviest randomised inertia; Gaussian noise is
@@ -162,7 +163,7 @@ def observation_bound(env: QuadSimEnv) -> np.ndarray:
     bound[rates] = momentum / i_low.min() + measure + np.abs(np.asarray(params.reference)[rates])
     if not cfg.terminate_on_soft_limit:
         bound[rates] = np.inf
-    return bound
+    return np.asarray(tracking.observation(bound, params, cfg.observation_scale), np.float64)
 
 
 def make_spaces(env: QuadSimEnv) -> tuple[spaces.Box, spaces.Box]:

@@ -13,8 +13,10 @@ from gymnasium.utils.passive_env_checker import env_render_passive_checker
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from quadsim_jax import make
+from quadsim_jax.adapters._batched import observation_bound
 from quadsim_jax.adapters.gymnasium import QuadSimGymEnv, QuadSimVectorEnv
 from quadsim_jax.variants import VARIANTS, register_gymnasium
+from tests.paper_reference import SOFT, wrap
 
 register_gymnasium()
 SHORT = {"t_end": 0.2}  # 10 steps per episode
@@ -44,6 +46,30 @@ def test_registered_ids_build_their_variant_and_pass_keywords_through():
     vec = gymnasium.make_vec("quadsim_jax/LinearStochastic-v0", num_envs=3, t_end=1.0)
     assert isinstance(vec, QuadSimVectorEnv) and vec.num_envs == 3
     assert vec.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+
+
+def test_training_ready_ids_scale_observations_by_their_limits_and_never_terminate_on_the_soft_limit():
+    for variant in VARIANTS:
+        env = gymnasium.make(variant.training_id, t_end=1.0).unwrapped
+        config = env.env.config
+        assert (config.nonlinear, config.stochastic) == (variant.nonlinear, variant.stochastic)
+        assert config.observation_scale == "limits" and config.random_initial_attitude
+        assert not config.terminate_on_soft_limit
+        np.testing.assert_array_equal(env.observation_space.high[::2], 1.0)  # angle errors over pi
+        assert np.all(np.isinf(env.observation_space.high[1::2]))  # no soft-limit termination: rates unbounded
+    paper = gymnasium.make("quadsim_jax/NonlinearStochastic-v0").unwrapped.env
+    bounded = make(stochastic=True, observation_scale="limits")  # the paper's termination: bounded rates
+    np.testing.assert_allclose(observation_bound(bounded)[1::2] * 35.0, observation_bound(paper)[1::2], rtol=1e-6)
+    ready = gymnasium.make("quadsim_jax/NonlinearDeterministicTraining-v0")
+    obs, _ = ready.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(250):  # spin up: rates far past 35 rad/s, no termination
+        obs, reward, terminated, truncated, info = ready.step(np.sign(rng.standard_normal(3)).astype(np.float32))
+        assert not terminated and reward < 0
+        error = info["reference"] - info["x"]
+        np.testing.assert_allclose(wrap(obs * SOFT - error)[::2], 0.0, atol=1e-5)  # angles over pi, wrapped
+        np.testing.assert_allclose(obs[1::2] * 35.0, error[1::2], rtol=1e-5, atol=1e-4)  # rates over 35 rad/s
+    assert truncated and np.abs(obs[::2]).max() <= 1.0
 
 
 def test_trajectory_equals_the_core_for_the_same_seed_and_actions_across_episodes():

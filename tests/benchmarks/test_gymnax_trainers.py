@@ -41,3 +41,25 @@ def test_the_cli_refuses_a_single_seed():
 def test_the_cli_names_the_clients_it_knows():
     with pytest.raises(SystemExit):
         gymnax_trainers.main(["--clients", "rejax_ppo,dqn"])
+
+
+@pytest.mark.slow
+def test_rejax_ppo_at_its_defaults_learns_on_the_training_ready_env():
+    """rejax's evaluation return (its stochastic policy) and each seed's mean action on the paper's test, against
+    the untrained policy's evaluation and the zero action's paper-test reward (-16.4)."""
+    rejax = pytest.importorskip("rejax")
+    from quadsim_jax.adapters import gymnax as gymnax_adapter
+    from quadsim_jax.evaluation import paper
+    from quadsim_jax.rollout import stateless
+
+    env, params = gymnax_adapter.make_legacy(**gymnax_trainers.READY)
+    steps = 262_144
+    algo = rejax.PPO.create(env=env, env_params=params, total_timesteps=steps, eval_freq=steps // 2, num_envs=64)
+    states, (_, returns) = jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), 2))
+    returns = np.asarray(returns).mean(axis=2)  # (seeds, evaluations): the untrained policy's first
+    assert np.all(returns[:, -1] > returns[:, 0] / 3), returns
+    policy_of = lambda state: gymnax_trainers._mean_action_policy(algo, state)  # noqa: E731
+    rewards = gymnax_trainers._paper_rewards(policy_of, states, gymnax_trainers.READY)
+    zero = paper.evaluate(stateless(lambda obs: 0.0 * obs[:3]), variants=(gymnax_trainers.VARIANT,), timing_repeats=1)
+    assert float(zero[gymnax_trainers.VARIANT].metrics["total_reward"]) < -10
+    assert np.all(rewards > -3.0), rewards

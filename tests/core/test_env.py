@@ -315,6 +315,7 @@ _START = _ENV.reset(jax.random.key(0))
         ({"initial_state": [[0.0] * 6]}, "initial_state"),
         ({"integrator": "rk45"}, "integrator"),
         ({"reset_mode": "sometimes"}, "reset_mode"),
+        ({"observation_scale": "unit"}, "observation_scale"),
         ({"action_delay": -1}, "action_delay"),
         ({"inertia_randomization": 1.0}, "inertia_randomization"),
         ({"w_max": 100.0}, "w_max"),

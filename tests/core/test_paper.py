@@ -7,7 +7,7 @@ import pytest
 from scipy import special
 
 import quadsim_jax
-from tests.paper_reference import U_MAX, PaperQuadSim, wrap
+from tests.paper_reference import SOFT, U_MAX, PaperQuadSim, wrap
 
 VARIANTS = [(False, False), (True, False), (False, True), (True, True)]
 
@@ -51,6 +51,27 @@ def test_episode_matches_paper_restatement(nonlinear, stochastic):
             reference_rewards.append(reference_reward)
         np.testing.assert_allclose(rewards, reference_rewards, rtol=1e-5, atol=1e-9)
         assert bool(state.truncated) and not bool(state.terminated)
+
+
+@pytest.mark.parametrize("stochastic", [False, True], ids=["det", "sto"])
+def test_observations_over_their_limits_are_the_papers_errors_over_pi_and_35_and_the_reward_is_the_papers(stochastic):
+    with jax.enable_x64(True):
+        settings = {"nonlinear": True, "stochastic": stochastic, "observation_scale": "limits"}
+        env = quadsim_jax.make(**settings, terminate_on_soft_limit=False, random_initial_attitude=True)
+        state = env.reset(jax.random.key(3))
+        reference_env = PaperQuadSim(True, np.asarray(state.x), np.asarray(state.reference))
+        if not stochastic:
+            np.testing.assert_allclose(np.asarray(state.obs) * SOFT, reference_env.observe(np.zeros(6)), atol=1e-12)
+        assert np.all(np.abs(np.asarray(state.obs)[::2]) <= 1.0)
+        step = jax.jit(env.step)
+        rng = np.random.default_rng(1)
+        for _ in range(50):
+            action = np.clip(rng.standard_normal(3), -1, 1)
+            w, v = _noise(state.key, env.params) if stochastic else (np.zeros(6), np.zeros(6))
+            state = step(state, jnp.asarray(action))
+            reference_obs, reference_reward = reference_env.step(action, w, v)
+            np.testing.assert_allclose(wrap(np.asarray(state.obs) * SOFT - reference_obs), 0.0, atol=2e-6)
+            assert float(state.reward) == pytest.approx(reference_reward, rel=1e-5, abs=1e-9)
 
 
 def test_torque_scaling_is_the_papers_u_max():
