@@ -8,9 +8,10 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 
 EVALUATION = "evaluation"  # the kind of every battery's task; a training's kind is its algorithm
-# Env steps per second over all seeds at the default budgets on a two-core CPU (benchmarks/RESULTS.md), SAC's far
-# below the others': the rates of an algorithm the study has not timed yet, scaled by how fast the timed ones ran.
-PRIOR_STEPS_PER_SECOND = {"ppo": 100_000.0, "sac": 17_000.0, "apg": 50_000.0}
+# Env steps per second over all seeds at the default budgets, compilation included, on a two-core CPU: the default
+# studies' rates relative to PPO's (benchmarks/RESULTS.md: SAC 0.065-0.076 of PPO's, APG 0.68-0.85). An algorithm
+# the study has not timed yet is estimated at its prior, scaled by how fast the timed ones ran against theirs.
+PRIOR_STEPS_PER_SECOND = {"ppo": 100_000.0, "sac": 7_000.0, "apg": 75_000.0}
 PRIOR_EVALUATION_SECONDS = 30.0  # one agent's paper's test and robust battery, until the study has timed one
 
 

@@ -27,7 +27,7 @@ def test_a_timed_algorithm_runs_at_its_rate_and_an_untimed_one_at_its_prior_scal
     speed = 200_000.0 / PRIOR_STEPS_PER_SECOND["ppo"]
     expected = 2.0 + 34_000.0 / (PRIOR_STEPS_PER_SECOND["sac"] * speed) + 15.0
     assert seconds_left(tasks, measured) == pytest.approx(expected)
-    assert seconds_left([Task("sac", 17_000.0)], {}) == pytest.approx(1.0)  # nothing timed: the prior itself
+    assert seconds_left([Task("sac", PRIOR_STEPS_PER_SECOND["sac"])], {}) == pytest.approx(1.0)  # the prior itself
     assert seconds_left([Task(EVALUATION)], {}) == study_progress.PRIOR_EVALUATION_SECONDS
 
 
