@@ -9,6 +9,7 @@ worst seed, wall time and env steps per second as JSON.
 `TRAINING` is the training env of this package's PPO and SAC: random initial attitudes and no soft-limit
 termination (every reward is negative and termination carries no penalty, so a terminating env teaches an agent to
 spin up and end its episodes early). `READY` adds observations over their limits: the training-ready Gymnasium ids.
+`rejax_ppo_recipe` trains `quadsim_jax.adapters.gymnax.rejax_config("ppo", seed)` for seeds 0..seeds-1.
 """
 
 from __future__ import annotations
@@ -32,11 +33,11 @@ from quadsim_jax.agents.configs import TRAIN_ENVS
 from quadsim_jax.controllers import classical
 from quadsim_jax.evaluation import paper
 from quadsim_jax.evaluation.statistics import mean_ci
-from quadsim_jax.rollout import stateless
 
 VARIANT = "nonlinear-deterministic"
 TRAINING = dataclasses.asdict(TRAIN_ENVS["ppo"])
 READY = variants.training_ready(VARIANT)  # the training-ready ids' settings: observations over their limits
+RECIPE: dict[str, Any] = {}  # marks a client that trains `gymnax_adapter.rejax_config`, seed by seed
 # client -> (env steps per seed, quick env steps, rejax's algorithm and the settings it is given, else rejax's
 # defaults, env settings)
 CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None, dict[str, Any]]] = {
@@ -46,6 +47,7 @@ CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None, dict[str, 
     "purejaxrl_ppo": (2_000_000, 16_384, None, TRAINING),
     "rejax_ppo_ready": (2_000_000, 16_384, ("ppo", {"num_envs": 64}), READY),
     "rejax_sac_ready": (200_000, 4_096, ("sac", {"num_envs": 16}), READY),
+    "rejax_ppo_recipe": (1_000_000, 16_384, ("ppo", RECIPE), READY),
 }
 
 
@@ -75,23 +77,21 @@ def train_rejax(
     states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), seeds)))
     seconds = time.perf_counter() - start
 
-    return _paper_rewards(lambda state: _mean_action_policy(algo, state), states, env_settings), seconds
+    return _paper_rewards(lambda state: gymnax_adapter.rejax_policy(algo, state), states, env_settings), seconds
 
 
-def _mean_action_policy(algo, state):
-    """rejax's actor as a deterministic `Policy`: its Gaussian's mean (tanh-squashed for SAC), clipped.
+def train_rejax_recipe(name: str, steps: int, seeds: int) -> tuple[np.ndarray, float]:
+    """Paper-test reward per seed and training wall seconds of `gymnax_adapter.rejax_config(name, seed)`, seeds
+    0..seeds-1 (rejax's PRNGKey(seed) each), `steps` env steps each."""
+    import rejax
 
-    rejax's own `make_act` samples (its evaluation is stochastic), and a fixed key would add a constant offset.
-    """
-    squash = jnp.tanh if type(algo).__name__ == "SAC" else (lambda a: a)
-
-    def act(obs):
-        if getattr(algo, "normalize_observations", False):
-            obs = algo.normalize_obs(state.obs_rms_state, obs)
-        mean = algo.actor.apply(state.actor_ts.params, obs[None], method=lambda m, o: m._action_dist(o).mean())
-        return jnp.clip(squash(mean[0]), -1.0, 1.0)
-
-    return stateless(act)
+    recipes = [gymnax_adapter.rejax_config(name, seed=seed) for seed in range(seeds)]
+    env, params, kwargs, _ = recipes[0]
+    algo = rejax.get_algo(name).create(env=env, env_params=params, **{**kwargs, "total_timesteps": steps})
+    start = time.perf_counter()
+    states, _ = jax.block_until_ready(jax.jit(jax.vmap(algo.train))(jnp.stack([r.key for r in recipes])))
+    seconds = time.perf_counter() - start
+    return _paper_rewards(lambda state: gymnax_adapter.rejax_policy(algo, state), states, READY), seconds
 
 
 def train_purejaxrl(steps: int, seeds: int) -> tuple[np.ndarray, float]:
@@ -111,11 +111,12 @@ def run(seeds: int = 5, quick: bool = False, clients=tuple(CLIENTS), log=print) 
     for name in clients:
         full, short, rejax_algo, env_settings = CLIENTS[name]
         total = short if quick else full
-        rewards, seconds = (
-            train_purejaxrl(total, seeds)
-            if rejax_algo is None
-            else train_rejax(*rejax_algo, total, seeds, env_settings)
-        )
+        if rejax_algo is None:
+            rewards, seconds = train_purejaxrl(total, seeds)
+        elif rejax_algo[1] is RECIPE:
+            rewards, seconds = train_rejax_recipe(rejax_algo[0], total, seeds)
+        else:
+            rewards, seconds = train_rejax(*rejax_algo, total, seeds, env_settings)
         mean, low, high = mean_ci(rewards)
         results["trainers"][name] = {
             "env_steps": total,

@@ -19,12 +19,15 @@ supported jax; gymnax 1.x asks for jax < 0.12 and gymnasium < 1.4).
 - Params: `GymnaxParams.env` are the parameters an episode starts from, randomised at each reset where the
   settings ask (`inertia_randomization`, `motor_randomization`); a step uses its episode's.
   `max_steps_in_episode` is the settings' episode length, read-only (another value raises when traced).
+
+`rejax_config(algo, seed)` is the recipe for rejax on the training-ready env, `rejax_policy` a trained rejax agent as
+a deterministic `Policy` for `rollout` and the paper's test.
 """
 
 from __future__ import annotations
 
 from functools import partial
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,9 +35,11 @@ import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
+from quadsim_jax import variants
 from quadsim_jax.adapters._batched import make_core, observation_bound
 from quadsim_jax.config import EnvParams
 from quadsim_jax.env import ACTION_SIZE, EnvState, QuadSimEnv, select
+from quadsim_jax.rollout import Policy, stateless
 
 NAME = "QuadSim-v0"
 
@@ -62,7 +67,8 @@ class GymnaxState:
 class GymnaxQuadSimEnv(environment.Environment):
     """QuadSim behind gymnax's `Environment` protocol, with gymnax 1.x's six-value `step`.
 
-    - observation: float32 (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi).
+    - observation: float32 (6,) tracking error `reference - x_measured`, angles wrapped to [-pi, pi), scaled as
+      `observation_scale` says.
     - action: float32 (3,) in [-1, 1]; outside values are clipped and non-finite entries read 0.
     - reward: float32 () the paper's normalised quadratic cost, negated.
     - terminated: bool () a rate left its soft limit or the state went non-finite.
@@ -199,3 +205,44 @@ def make_legacy(env: QuadSimEnv | None = None, **settings: Any) -> tuple[LegacyG
     """The env with gymnax 0.0.9's five-value step, for purejaxrl and rejax 0.1, and its default params."""
     adapted = LegacyGymnaxQuadSimEnv(make_core(env, settings))
     return adapted, adapted.default_params
+
+
+# rejax's `create` keywords beside its defaults, per algorithm, on the training-ready env: PPO with its gradients
+# clipped at norm 0.5 (SB3's, cleanrl's and purejaxrl's default; rejax's is none) for 1 M env steps.
+REJAX_RECIPES: dict[str, dict[str, Any]] = {
+    "ppo": {"total_timesteps": 1_000_000, "max_grad_norm": 0.5, "eval_freq": 100_000},
+}
+
+
+class RejaxRecipe(NamedTuple):
+    """What `rejax.<ALGO>.create(env=env, env_params=params, **kwargs)` and its `train(key)` take."""
+
+    env: LegacyGymnaxQuadSimEnv
+    params: GymnaxParams
+    kwargs: dict[str, Any]
+    key: jax.Array  # rejax's PRNGKey(seed)
+
+
+def rejax_config(algo: str = "ppo", seed: int = 0, variant: str = "nonlinear-deterministic") -> RejaxRecipe:
+    """rejax's `algo` on `variant`'s training-ready env with this package's recipe (`REJAX_RECIPES`)."""
+    if algo not in REJAX_RECIPES:
+        raise ValueError(f"algo must be one of {tuple(REJAX_RECIPES)} (a recipe at LQR level); got {algo!r}")
+    env, params = make_legacy(**variants.training_ready(variant))
+    return RejaxRecipe(env, params, dict(REJAX_RECIPES[algo]), jax.random.PRNGKey(seed))
+
+
+def rejax_policy(algo: Any, train_state: Any) -> Policy:
+    """A trained rejax PPO or SAC (`algo`, its `train_state`) as a deterministic `Policy`: its Gaussian's mean
+    (tanh-squashed for SAC), clipped to [-1, 1], after rejax's observation normaliser where it has one.
+
+    rejax's own `make_act` samples: its evaluation is stochastic, and a fixed key would add a constant offset.
+    """
+    squash = jnp.tanh if type(algo).__name__ == "SAC" else (lambda a: a)
+
+    def act(obs):
+        if getattr(algo, "normalize_observations", False):
+            obs = algo.normalize_obs(train_state.obs_rms_state, obs)
+        mean = algo.actor.apply(train_state.actor_ts.params, obs[None], method=lambda m, o: m._action_dist(o).mean())
+        return jnp.clip(squash(mean[0]), -1.0, 1.0)
+
+    return stateless(act)

@@ -58,8 +58,33 @@ def test_rejax_ppo_at_its_defaults_learns_on_the_training_ready_env():
     states, (_, returns) = jax.jit(jax.vmap(algo.train))(jax.random.split(jax.random.PRNGKey(0), 2))
     returns = np.asarray(returns).mean(axis=2)  # (seeds, evaluations): the untrained policy's first
     assert np.all(returns[:, -1] > returns[:, 0] / 3), returns
-    policy_of = lambda state: gymnax_trainers._mean_action_policy(algo, state)  # noqa: E731
+    policy_of = lambda state: gymnax_adapter.rejax_policy(algo, state)  # noqa: E731
     rewards = gymnax_trainers._paper_rewards(policy_of, states, gymnax_trainers.READY)
     zero = paper.evaluate(stateless(lambda obs: 0.0 * obs[:3]), variants=(gymnax_trainers.VARIANT,), timing_repeats=1)
     assert float(zero[gymnax_trainers.VARIANT].metrics["total_reward"]) < -10
     assert np.all(rewards > -3.0), rewards
+
+
+def test_the_rejax_recipe_is_the_training_ready_env_and_rejax_create_keywords():
+    rejax = pytest.importorskip("rejax")
+    from quadsim_jax.adapters import gymnax as gymnax_adapter
+
+    env, params, kwargs, key = gymnax_adapter.rejax_config("ppo", seed=3)
+    config = env.core.config
+    assert (config.observation_scale, config.terminate_on_soft_limit, config.random_initial_attitude) == (
+        "limits",
+        False,
+        True,
+    )
+    assert params.max_steps_in_episode == 250 and np.array_equal(np.asarray(key), np.asarray(jax.random.PRNGKey(3)))
+    algo = rejax.PPO.create(env=env, env_params=params, **kwargs)
+    assert (algo.total_timesteps, algo.max_grad_norm) == (1_000_000, 0.5)
+    with pytest.raises(ValueError, match="algo must be one of \\('ppo',\\)"):
+        gymnax_adapter.rejax_config("dqn")
+
+
+@pytest.mark.slow
+def test_the_rejax_recipe_short_run_improves_on_the_untrained_policy():
+    pytest.importorskip("rejax")
+    rewards, _ = gymnax_trainers.train_rejax_recipe("ppo", 262_144, 2)
+    assert rewards.shape == (2,) and np.all(rewards > -2.5), rewards  # the zero action: -16.4; LQR -0.928
