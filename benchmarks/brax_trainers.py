@@ -34,11 +34,12 @@ def brax_own_trainers_run() -> bool:
 
 
 def _train(algo: str):
+    """brax's `train` function of `algo` (the function `train` of the module `train`)."""
     if algo == "ppo":
-        from brax.training.agents.ppo import train
+        from brax.training.agents.ppo import train as module
     else:
-        from brax.training.agents.sac import train
-    return train
+        from brax.training.agents.sac import train as module
+    return module.train
 
 
 def seed_reward(algo: str, seed: int, quick: bool) -> tuple[float, float, int]:
