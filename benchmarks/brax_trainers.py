@@ -18,12 +18,10 @@ import jax
 import numpy as np
 
 from benchmarks.machine_info import machine
+from benchmarks.trainer_scores import VARIANT, lqr_reward, summary, summary_line
 from quadsim_jax.agents import brax_recipe
-from quadsim_jax.controllers import classical
 from quadsim_jax.evaluation import paper
-from quadsim_jax.evaluation.statistics import mean_ci
 
-VARIANT = "nonlinear-deterministic"
 ALGOS = ("ppo", "sac")
 QUICK = {"ppo": {"num_timesteps": 20_480, "num_evals": 2}, "sac": {"num_timesteps": 8_192, "num_evals": 2}}
 
@@ -55,27 +53,14 @@ def seed_reward(algo: str, seed: int, quick: bool) -> tuple[float, float, int]:
 
 def run(algos=ALGOS, seeds: int = 5, quick: bool = False, log=print) -> dict[str, Any]:
     """Each of `algos` over seeds 0..seeds-1, with LQR's paper-test reward beside."""
-    lqr = float(paper.evaluate(classical.lqr, variants=(VARIANT,), timing_repeats=1)[VARIANT].metrics["total_reward"])
+    lqr = lqr_reward()
     results: dict[str, Any] = {"machine": machine(), "seeds": seeds, "quick": quick, "lqr": lqr, "trainers": {}}
     for algo in algos:
         runs = [seed_reward(algo, seed, quick) for seed in range(seeds)]
         rewards = np.array([reward for reward, _, _ in runs])
-        seconds = float(sum(s for _, s, _ in runs))
-        steps = sum(n for _, _, n in runs)
-        mean, low, high = mean_ci(rewards)
-        results["trainers"][f"brax_{algo}"] = {
-            "env_steps": runs[0][2],
-            "rewards": rewards.tolist(),
-            "mean": mean,
-            "ci95": [low, high],
-            "worst": float(rewards.min()),
-            "train_s": seconds,
-            "env_steps_per_s": steps / seconds,
-        }
-        log(
-            f"brax_{algo}: {mean:.3f} [{low:.3f}, {high:.3f}] (worst {rewards.min():.3f}) over {seeds} seeds, "
-            f"{runs[0][2]} steps each in {seconds:.1f} s in all ({steps / seconds:.0f} env steps/s); LQR {lqr:.3f}"
-        )
+        record = summary(rewards, runs[0][2], float(sum(s for _, s, _ in runs)))
+        results["trainers"][f"brax_{algo}"] = record
+        log(summary_line(f"brax_{algo}", record, lqr))
     return results
 
 

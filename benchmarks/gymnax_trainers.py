@@ -19,6 +19,8 @@ import dataclasses
 import json
 import pathlib
 import time
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import jax
@@ -27,28 +29,14 @@ import numpy as np
 
 from benchmarks import purejaxrl_ppo
 from benchmarks.machine_info import machine
+from benchmarks.trainer_scores import VARIANT, lqr_reward, summary, summary_line
 from quadsim_jax import variants
 from quadsim_jax.adapters import gymnax as gymnax_adapter
 from quadsim_jax.agents.configs import TRAIN_ENVS
-from quadsim_jax.controllers import classical
 from quadsim_jax.evaluation import paper
-from quadsim_jax.evaluation.statistics import mean_ci
 
-VARIANT = "nonlinear-deterministic"
 TRAINING = dataclasses.asdict(TRAIN_ENVS["ppo"])
 READY = variants.training_ready(VARIANT)  # the training-ready ids' settings: observations over their limits
-RECIPE: dict[str, Any] = {}  # marks a client that trains `gymnax_adapter.rejax_config`, seed by seed
-# client -> (env steps per seed, quick env steps, rejax's algorithm and the settings it is given, else rejax's
-# defaults, env settings)
-CLIENTS: dict[str, tuple[int, int, tuple[str, dict[str, Any]] | None, dict[str, Any]]] = {
-    "rejax_ppo": (2_000_000, 16_384, ("ppo", {"num_envs": 64}), TRAINING),
-    "rejax_ppo_normalized": (2_000_000, 16_384, ("ppo", {"num_envs": 64, "normalize_observations": True}), TRAINING),
-    "rejax_sac": (200_000, 4_096, ("sac", {"num_envs": 16}), TRAINING),
-    "purejaxrl_ppo": (2_000_000, 16_384, None, TRAINING),
-    "rejax_ppo_ready": (2_000_000, 16_384, ("ppo", {"num_envs": 64}), READY),
-    "rejax_sac_ready": (200_000, 4_096, ("sac", {"num_envs": 16}), READY),
-    "rejax_ppo_recipe": (1_000_000, 16_384, ("ppo", RECIPE), READY),
-}
 
 
 def _paper_rewards(policy_of, params, settings: dict[str, Any] | None = None) -> np.ndarray:
@@ -104,33 +92,33 @@ def train_purejaxrl(steps: int, seeds: int) -> tuple[np.ndarray, float]:
     return _paper_rewards(lambda p: purejaxrl_ppo.policy(network, *p), (params, norm)), seconds
 
 
+# client -> (env steps per seed, quick env steps, its trainer of (env steps, seeds)): rejax at its defaults beside the
+# settings given, on the env given; rejax's PPO as `rejax_config` gives it; the purejaxrl-style PPO at its defaults
+CLIENTS: dict[str, tuple[int, int, Callable[[int, int], tuple[np.ndarray, float]]]] = {
+    "rejax_ppo": (2_000_000, 16_384, partial(train_rejax, "ppo", {"num_envs": 64}, env_settings=TRAINING)),
+    "rejax_ppo_normalized": (
+        2_000_000,
+        16_384,
+        partial(train_rejax, "ppo", {"num_envs": 64, "normalize_observations": True}, env_settings=TRAINING),
+    ),
+    "rejax_sac": (200_000, 4_096, partial(train_rejax, "sac", {"num_envs": 16}, env_settings=TRAINING)),
+    "purejaxrl_ppo": (2_000_000, 16_384, train_purejaxrl),
+    "rejax_ppo_ready": (2_000_000, 16_384, partial(train_rejax, "ppo", {"num_envs": 64}, env_settings=READY)),
+    "rejax_sac_ready": (200_000, 4_096, partial(train_rejax, "sac", {"num_envs": 16}, env_settings=READY)),
+    "rejax_ppo_recipe": (1_000_000, 16_384, partial(train_rejax_recipe, "ppo")),
+}
+
+
 def run(seeds: int = 5, quick: bool = False, clients=tuple(CLIENTS), log=print) -> dict[str, Any]:
     """The named clients' paper-test rewards over `seeds` seeds, with LQR's beside."""
-    lqr = float(paper.evaluate(classical.lqr, variants=(VARIANT,), timing_repeats=1)[VARIANT].metrics["total_reward"])
+    lqr = lqr_reward()
     results: dict[str, Any] = {"machine": machine(), "seeds": seeds, "quick": quick, "lqr": lqr, "trainers": {}}
     for name in clients:
-        full, short, rejax_algo, env_settings = CLIENTS[name]
+        full, short, trainer = CLIENTS[name]
         total = short if quick else full
-        if rejax_algo is None:
-            rewards, seconds = train_purejaxrl(total, seeds)
-        elif rejax_algo[1] is RECIPE:
-            rewards, seconds = train_rejax_recipe(rejax_algo[0], total, seeds)
-        else:
-            rewards, seconds = train_rejax(*rejax_algo, total, seeds, env_settings)
-        mean, low, high = mean_ci(rewards)
-        results["trainers"][name] = {
-            "env_steps": total,
-            "rewards": rewards.tolist(),
-            "mean": mean,
-            "ci95": [low, high],
-            "worst": float(np.min(rewards)),
-            "train_s": seconds,
-            "env_steps_per_s": total * seeds / seconds,
-        }
-        log(
-            f"{name}: {mean:.3f} [{low:.3f}, {high:.3f}] (worst {np.min(rewards):.3f}) over {seeds} seeds, "
-            f"{total} steps each in {seconds:.1f} s ({total * seeds / seconds:.0f} env steps/s); LQR {lqr:.3f}"
-        )
+        rewards, seconds = trainer(total, seeds)
+        results["trainers"][name] = summary(rewards, total, seconds)
+        log(summary_line(name, results["trainers"][name], lqr))
     return results
 
 
